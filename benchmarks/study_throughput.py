@@ -1,7 +1,7 @@
 """Throughput of the uncapped study's training against this machine's sgemm peak, and its memory.
 
 Usage: python benchmarks/study_throughput.py [--epochs 1] [--engine local|ray] [--models-per-task 0]
-                                             [--out benchmarks/results/study_throughput.json]
+                                             [--out benchmarks/results/study_throughput.json] [--profile]
 
 On the cached full synthetic twin, every fold x condition model of the paper's protocol with every
 training row (batch 64, Adam 1e-3), for `--epochs` epochs (early stopping cannot end a 1-epoch run, so
@@ -10,14 +10,21 @@ every row is seen once per epoch). Reported: wall time, training rows per second
 1024 x 1024 float32 torch matmul on the same threads in the same run (the sgemm peak), and the peak
 resident memory of the process. The goal of the paper's full study (<= 20 min, >= 30 % of the peak) is
 checked against these numbers: a full study is about 28 to 100 of these epochs.
+
+--profile runs the same epoch under cProfile and adds where the time went: the matmuls (torch.bmm and
+baddbmm), the native BatchNorm/ReLU/dropout kernels forward and backward, Adam, the row gathers
+(index_select and standardization), the validation pass, and the rest (Python and the small torch
+ops of the step). cProfile's own cost lands in "rest", so the run is slower than without it.
 """
 
 from __future__ import annotations
 
 import argparse
+import cProfile
 import dataclasses
 import json
 import platform
+import pstats
 import resource
 import sys
 import time
@@ -59,12 +66,44 @@ def _timed(fn: Callable[[], object]) -> float:
     return time.perf_counter() - t0
 
 
+TRAINING = ("train_step", "_train_batched")  # the callers that make a call part of the training steps
+
+
+def time_split(stats: pstats.Stats, wall: float) -> dict[str, float]:
+    """Seconds of the epoch per part: training-step leaves by their own time, as called from the step
+    (the validation pass is one part of its own, whole)."""
+    table = stats.stats  # type: ignore[attr-defined]
+
+    def own(suffix: str, name: str, cumulative: bool = False) -> float:
+        total = 0.0
+        for (file, _, func), (_, _, _, _, callers) in table.items():
+            if func == name and file.endswith(suffix):
+                total += sum(v[3 if cumulative else 2] for (_, _, caller), v in callers.items() if caller in TRAINING)
+        return total
+
+    def whole(suffix: str, name: str) -> float:
+        return sum(v[3] for (file, _, func), v in table.items() if func == name and file.endswith(suffix))
+
+    parts = {
+        "matmuls (bmm, baddbmm)": own("~", "<built-in method torch.bmm>") + own("~", "<built-in method torch.baddbmm>"),
+        "native kernels, forward": own("step.py", "forward"),
+        "native kernels, backward": own("step.py", "backward"),
+        "Adam (fused kernel)": whole("~", "<built-in method torch._fused_adam_>"),
+        "row gathers (training)": own("batched.py", "gather", cumulative=True),
+        "dropout keys, step rows": whole("dropout.py", "step_keys") + whole("step.py", "of"),
+        "validation pass": whole("batched.py", "_validate"),
+    }
+    parts["rest (Python, small torch ops, cProfile)"] = wall - sum(parts.values())
+    return {part: round(seconds, 1) for part, seconds in parts.items()}
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--epochs", type=int, default=1)
     parser.add_argument("--engine", choices=("local", "ray"), default="local")
     parser.add_argument("--models-per-task", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/study_throughput.json"))
+    parser.add_argument("--profile", action="store_true", help="add where the time goes (under cProfile)")
     args = parser.parse_args()
     config = StudyConfig(models_per_task=args.models_per_task)
     train = dataclasses.replace(config.train, epochs=args.epochs)
@@ -77,10 +116,15 @@ def main() -> int:
     print(f"[study_throughput] {len(plan.jobs)} models, {sum(rows):,} training rows ({min(rows):,}..{max(rows):,} "
           f"per model), {args.epochs} epoch(s), engine {args.engine}", file=sys.stderr, flush=True)
     peak_before = sgemm_gflops(INTRA_OP_THREADS)
+    profiler = cProfile.Profile() if args.profile else None
     t0 = time.perf_counter()
+    if profiler is not None:
+        profiler.enable()
     models = train_models(x, y, plan.jobs, train, Engine(args.engine), args.models_per_task,
                           progress=lambda line: print(f"[study_throughput] {line}", file=sys.stderr, flush=True))
     wall = time.perf_counter() - t0
+    if profiler is not None:
+        profiler.disable()
     peak_after = sgemm_gflops(INTRA_OP_THREADS)
     seen = sum(n * len(m.history["val_loss"]) for n, m in zip(rows, models))
     gflops = seen * FLOP_PER_ROW / wall / 1e9
@@ -96,6 +140,8 @@ def main() -> int:
                     "torch": torch.__version__},
         "command": " ".join(sys.argv),
     }
+    if profiler is not None:
+        result["profile_s"] = time_split(pstats.Stats(profiler), wall)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(result, indent=2))

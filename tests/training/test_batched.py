@@ -8,6 +8,8 @@ import torch
 
 from toolchain.training import TrainConfig, batched, train_model
 from toolchain.training.batched import ModelJob, train_batched
+from toolchain.training.native import NativeStatus
+from toolchain.training.native import load as load_native
 
 
 def _jobs_with_early_stoppers() -> tuple[np.ndarray, np.ndarray, np.ndarray, list[ModelJob]]:
@@ -17,7 +19,8 @@ def _jobs_with_early_stoppers() -> tuple[np.ndarray, np.ndarray, np.ndarray, lis
     y = np.sin(x[:, 0]) + 0.1 * x[:, 1] * x[:, 2]
     y_flip = -y  # a model validated against -y gets worse as it learns, so it stops early
     # Models 0 and 4 have the same size, so they share a run of Adam rows until model 4 stops early.
-    sizes = [(700, 150), (1000, 200), (300, 120), (520, 90), (700, 150)]
+    # Every model ends on a partial batch; model 2's 321 rows end in 33 + 32 (no lone row).
+    sizes = [(700, 150), (1000, 200), (321, 120), (520, 90), (700, 150)]
     jobs = []
     for m, (n_tr, n_va) in enumerate(sizes):
         perm = rng.permutation(n)
@@ -44,7 +47,7 @@ def test_batched_equals_one_by_one() -> None:
     # float64 so that a rounding difference cannot flip a ReLU or an Adam step and grow over 9 epochs
     # (in float32 the two trainers agree to ~1e-7 per step, but chaotic growth makes a fixed tolerance
     # flaky); the float32 path is checked over a shorter run below.
-    cfg = TrainConfig(epochs=9, patience=2, mask_chunk=4, dtype="float64")
+    cfg = TrainConfig(epochs=9, patience=2, dtype="float64")
     x, batched, alone = _train_both(cfg)
     epochs_run = [len(a.history["val_loss"]) for a in alone]
     assert min(epochs_run) < cfg.epochs == max(epochs_run)  # some stopped early, some ran to the end
@@ -63,7 +66,7 @@ def test_batched_equals_one_by_one_in_float32() -> None:
     # Adam's first steps move every weight by about lr * sign(gradient), so a float32 rounding
     # difference in a near-zero gradient can shift that weight by a fraction of lr (1e-3): weights are
     # compared to 5e-4, the losses they give much tighter.
-    cfg = TrainConfig(epochs=2, patience=1, mask_chunk=4)
+    cfg = TrainConfig(epochs=2, patience=1)
     x, batched, alone = _train_both(cfg)
     for b, a in zip(batched, alone):
         assert b.best_epoch == a.best_epoch and b.stopped_early == a.stopped_early
@@ -87,14 +90,46 @@ def test_batched_model_does_not_depend_on_its_neighbours() -> None:
     assert not np.allclose(together[0].predict(x), together[1].predict(x))  # own seed, own model
 
 
-def test_mask_chunk_changes_speed_not_results() -> None:
+def test_native_and_torch_blocks_agree(monkeypatch: pytest.MonkeyPatch) -> None:
+    # The C kernels and the torch-ops step (the CUDA/MPS path) are two implementations of one step.
+    assert load_native().kernels is not None, load_native().reason  # CI has a compiler: the fast path is tested
     _, pool_x, pool_y, jobs = _jobs_with_early_stoppers()
-    small, large = (train_batched(pool_x, pool_y, jobs, TrainConfig(epochs=3, patience=1, mask_chunk=c))
-                    for c in (3, 64))
-    for a, b in zip(small, large):
-        assert a.history == b.history
+    cfg = TrainConfig(epochs=3, patience=1, dtype="float64")
+    native = train_batched(pool_x, pool_y, jobs, cfg)
+    monkeypatch.setattr(batched, "load_native", lambda: NativeStatus(None, "off for the test"))
+    torch_ops = train_batched(pool_x, pool_y, jobs, cfg)
+    for a, b in zip(native, torch_ops):
+        assert a.best_epoch == b.best_epoch
+        np.testing.assert_allclose(a.history["val_loss"], b.history["val_loss"], rtol=1e-10)
         for (name, va), vb in zip(a.model.state_dict().items(), b.model.state_dict().values()):
-            assert torch.equal(va, vb), name
+            torch.testing.assert_close(va, vb, rtol=1e-10, atol=1e-12, msg=name)
+
+
+def test_every_training_row_is_seen_once_per_epoch(monkeypatch: pytest.MonkeyPatch) -> None:
+    _, pool_x, pool_y, jobs = _jobs_with_early_stoppers()
+    rows_per_model: dict[int, int] = {}
+    real_batches, real_step = batched.epoch_batches, batched.train_step
+    drawn: list[np.ndarray] = []
+
+    def recording_batches(rng, n, batch_size):  # type: ignore[no-untyped-def]
+        rows, sizes = real_batches(rng, n, batch_size)
+        drawn.append(np.sort(np.concatenate([r[:s] for r, s in zip(rows, sizes)])))
+        return rows, sizes
+
+    def counting_step(layout, blocks, params, grads, x, y, rows, keys, rm, rv):  # type: ignore[no-untyped-def]
+        for j, n in enumerate(rows.n_valid.tolist()):
+            rows_per_model[j] = rows_per_model.get(j, 0) + n
+        return real_step(layout, blocks, params, grads, x, y, rows, keys, rm, rv)
+
+    monkeypatch.setattr(batched, "epoch_batches", recording_batches)
+    monkeypatch.setattr(batched, "train_step", counting_step)
+    epochs = 2
+    train_batched(pool_x, pool_y, jobs, TrainConfig(epochs=epochs, patience=epochs))
+    assert sum(rows_per_model.values()) == epochs * sum(len(j.train_idx) for j in jobs)
+    assert len(drawn) == epochs * len(jobs)
+    for rows in drawn:  # each model's epoch is a permutation of all its training rows
+        np.testing.assert_array_equal(rows, np.arange(len(rows)))
+    assert sorted(len(r) for r in drawn[:len(jobs)]) == sorted(len(j.train_idx) for j in jobs)
 
 
 def test_stopped_model_no_longer_changes() -> None:
@@ -108,17 +143,3 @@ def test_stopped_model_no_longer_changes() -> None:
         assert longer[m].history == shorter[m].history and longer[m].best_epoch == shorter[m].best_epoch
         for (name, va), vb in zip(longer[m].model.state_dict().items(), shorter[m].model.state_dict().values()):
             assert torch.equal(va, vb), name
-
-
-def test_pool_gathers_equal_stacked_rows(monkeypatch: pytest.MonkeyPatch) -> None:
-    # Large studies gather from the shared pool instead of per-model stacked copies: same models.
-    _, pool_x, pool_y, jobs = _jobs_with_early_stoppers()
-    cfg = TrainConfig(epochs=3, patience=1, dtype="float64")
-    stacked = train_batched(pool_x, pool_y, jobs, cfg)
-    monkeypatch.setattr(batched, "STACK_BYTES", 0)
-    pooled = train_batched(pool_x, pool_y, jobs, cfg)
-    for a, b in zip(stacked, pooled):
-        assert a.best_epoch == b.best_epoch
-        np.testing.assert_allclose(a.history["val_loss"], b.history["val_loss"], rtol=1e-10)
-        for (name, va), vb in zip(a.model.state_dict().items(), b.model.state_dict().values()):
-            torch.testing.assert_close(va, vb, rtol=1e-10, atol=1e-12, msg=name)

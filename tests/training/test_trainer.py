@@ -7,9 +7,9 @@ import pytest
 import torch
 
 from toolchain.errors import ToolchainError
-from toolchain.training import TrainConfig, train_model
+from toolchain.training import TrainConfig, train_model, trainer
 from toolchain.training.model import FCNN
-from toolchain.training.trainer import DropoutStream, init_fcnn
+from toolchain.training.trainer import epoch_batches, init_fcnn
 
 
 def _problem(n: int = 1200, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -87,17 +87,31 @@ def test_bad_inputs_raise_toolchain_error() -> None:
     x_nan[7, 3] = np.nan
     with pytest.raises(ToolchainError, match="NaN"):
         train_model(x_nan, y, x, y)
-    with pytest.raises(ToolchainError, match="fewer than one batch"):
-        train_model(x[:10], y[:10], x, y)
+    with pytest.raises(ToolchainError, match="at least 2"):
+        train_model(x[:1], y[:1], x, y)
 
 
-def test_dropout_stream_is_chunk_independent_with_rate_p() -> None:
-    whole = DropoutStream(11, 64, 3, 50, 0.2).draw(10)
-    parts = DropoutStream(11, 64, 3, 50, 0.2)
-    pieces = np.concatenate([parts.draw(n) for n in (3, 1, 6)])
-    assert whole.shape == (10, 3, 64, 50) and whole.dtype == bool
-    np.testing.assert_array_equal(whole, pieces)
-    assert abs(1 - whole.mean() - 0.2) < 0.01  # 96,000 units: sd of the rate ~0.0013
-    assert not np.array_equal(whole, DropoutStream(12, 64, 3, 50, 0.2).draw(10))
-    odd = DropoutStream(3, 3, 1, 5, 0.5)  # 15 units a step: steps must not share a 64-bit word
-    np.testing.assert_array_equal(np.concatenate([odd.draw(1), odd.draw(2)]), DropoutStream(3, 3, 1, 5, 0.5).draw(3))
+def test_every_row_is_trained_once_per_epoch(monkeypatch: pytest.MonkeyPatch) -> None:
+    # 641 rows: 9 full batches, then 65 rows cut 33 + 32 (a lone row would be a batch BatchNorm rejects)
+    x, y = _problem(641)
+    seen: list[int] = []
+    real_forward = trainer.forward_with_masks
+
+    def counting(model, xb, mask):  # type: ignore[no-untyped-def]
+        seen.append(len(xb))
+        return real_forward(model, xb, mask)
+
+    monkeypatch.setattr(trainer, "forward_with_masks", counting)
+    epochs = 3
+    train_model(x, y, x[:50], y[:50], TrainConfig(epochs=epochs, patience=epochs))
+    assert sum(seen) == epochs * 641
+    assert seen[:11] == [64] * 9 + [33, 32]
+
+
+@pytest.mark.parametrize("n", [2, 63, 64, 65, 128, 129, 641, 1000])
+def test_epoch_batches_partition_the_rows(n: int) -> None:
+    rows, sizes = epoch_batches(np.random.default_rng(n), n, 64)
+    assert rows.shape == (len(sizes), 64) and sizes.min() >= 2 and sizes.max() <= 64
+    used = np.concatenate([r[:s] for r, s in zip(rows, sizes)])
+    np.testing.assert_array_equal(np.sort(used), np.arange(n))
+    assert (sizes[:-2] == 64).all()

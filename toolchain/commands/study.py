@@ -1,5 +1,5 @@
 """`toolchain study [--data DIR] --out OUT [--quick] [--folds N] [--config FILE] [--selection FILE]
-[--engine local|ray [--address ADDR]] [--models-per-task N]`.
+[--engine local|ray [--address ADDR]] [--models-per-task N] [--device cpu|cuda|mps]`.
 
 The leave-one-subject-out study of `toolchain.training.run_study` over all / optimized / cyclic tasks.
 The optimized task set comes from --selection (a task_selection.json), else OUT/selection/
@@ -47,6 +47,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--models-per-task", type=int, default=None,
                         help="models per batched training, i.e. per Ray task (default: the config's, 0 = all in "
                              "one); the same value gives the same models on either engine")
+    parser.add_argument("--device", choices=("cpu", "cuda", "mps"), default="cpu",
+                        help="where each batched training runs (cuda/mps: when torch sees one; on Ray, each "
+                             "task asks the cluster for a GPU with cuda); default: the CPU, with native kernels")
     parser.set_defaults(func=run)
 
 
@@ -110,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
         config = config.quick()
     if args.models_per_task is not None:
         config = dataclasses.replace(config, models_per_task=args.models_per_task)
-    engine = Engine(args.engine, address=args.address)
+    engine = Engine(args.engine, address=args.address, device=args.device)
     if args.data is not None and not Path(args.data).exists():
         raise ToolchainError(f"--data {args.data}: no such folder; give a ProcessedData root or leave --data out")
     root = Path(args.data) if args.data is not None else Path(ensure_twin(quick=args.quick, seed=config.seed))
@@ -125,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
                        inputs={"data": str(root), "data_fingerprint": getattr(dataset, "fingerprint", None),
                                "optimized_tasks": tasks, "optimized_tasks_from": source,
                                "config_file": str(args.config) if args.config else None,
-                               "engine": engine.name, "ray_address": engine.address})
+                               "engine": engine.name, "ray_address": engine.address, "device": engine.device})
     print((final / "summary.md").read_text().split("\n## Per task")[0].rstrip())
     print(f"wrote {final}")
     return 0

@@ -25,7 +25,7 @@ import numpy as np
 from tqdm import tqdm
 
 from toolchain.errors import ToolchainError
-from toolchain.training.batched import ModelJob, train_batched
+from toolchain.training.batched import DEVICES, ModelJob, train_batched
 from toolchain.training.trainer import TrainConfig, TrainedModel
 
 ENGINES = ("local", "ray")
@@ -44,10 +44,13 @@ class Engine:
     name: str = "local"          # local | ray
     address: str | None = None   # Ray: a running cluster's address; None = start a local one
     num_cpus: int | None = None  # Ray, local cluster: its worker CPUs (None = all of this machine's)
+    device: str = "cpu"          # where each batched training runs: cpu | cuda | mps
 
     def __post_init__(self) -> None:
         if self.name not in ENGINES:
             raise ToolchainError(f"--engine {self.name!r}: choose one of {', '.join(ENGINES)}")
+        if self.device not in DEVICES:
+            raise ToolchainError(f"--device {self.device!r}: choose one of {', '.join(DEVICES)}")
         if self.name == "ray":
             ray_module()
 
@@ -60,9 +63,9 @@ def model_groups(n_jobs: int, models_per_task: int) -> list[list[int]]:
     return [list(range(start, min(start + size, n_jobs))) for start in range(0, n_jobs, size)]
 
 
-def _train_group(pool_x: np.ndarray, pool_y: np.ndarray, jobs: list[ModelJob], config: TrainConfig
-                 ) -> list[TrainedModel]:
-    return train_batched(pool_x, pool_y, jobs, config, progress=None)
+def _train_group(pool_x: np.ndarray, pool_y: np.ndarray, jobs: list[ModelJob], config: TrainConfig,
+                 device: str) -> list[TrainedModel]:
+    return train_batched(pool_x, pool_y, jobs, config, progress=None, device=device)
 
 
 def train_models(pool_x: np.ndarray, pool_y: np.ndarray, jobs: list[ModelJob], config: TrainConfig,
@@ -76,7 +79,8 @@ def train_models(pool_x: np.ndarray, pool_y: np.ndarray, jobs: list[ModelJob], c
         for g, group in enumerate(groups):
             if progress and len(groups) > 1:
                 progress(f"group {g + 1}/{len(groups)}: models {group[0] + 1}..{group[-1] + 1} of {len(jobs)}")
-            models += train_batched(pool_x, pool_y, [jobs[i] for i in group], config, progress=progress)
+            models += train_batched(pool_x, pool_y, [jobs[i] for i in group], config, progress=progress,
+                                    device=engine.device)
         return models
     return _train_on_ray(pool_x, pool_y, jobs, config, engine, groups, progress)
 
@@ -99,8 +103,9 @@ def _train_on_ray(pool_x: np.ndarray, pool_y: np.ndarray, jobs: list[ModelJob], 
                                  f"cannot reach the cluster: {exc}") from None
     try:
         x_ref, y_ref = ray.put(np.ascontiguousarray(pool_x)), ray.put(np.ascontiguousarray(pool_y))
-        remote = ray.remote(num_cpus=1)(_train_group)
-        pending = {remote.remote(x_ref, y_ref, [jobs[i] for i in group], config): g for g, group in enumerate(groups)}
+        remote = ray.remote(num_cpus=1, num_gpus=1 if engine.device == "cuda" else 0)(_train_group)
+        pending = {remote.remote(x_ref, y_ref, [jobs[i] for i in group], config, engine.device): g
+                   for g, group in enumerate(groups)}
         results: dict[int, list[TrainedModel]] = {}
         with tqdm(total=len(jobs), unit="model", desc=f"study on ray ({len(groups)} tasks)",
                   disable=progress is None) as bar:

@@ -5,11 +5,11 @@ an `FCNN` with Adam and MSE on mini-batches, evaluates the validation MSE after 
 when it has not improved for `config.patience` epochs, keeping the best epoch's weights.
 
 All randomness of one model comes from its integer seed, split by `model_seeds` into three streams:
-weight initialisation (torch), batch order (numpy permutation per epoch, the last partial batch
-dropped) and dropout masks (`DropoutStream`: raw PCG64 bits, a fixed number per step). Adam is torch's
-fused kernel. The batched study trainer (`batched.py`) draws exactly the same streams and calls the
-same Adam kernel, so a study fold model equals `train_model` with the same data and seed up to float
-rounding.
+weight initialisation (torch), batch order (numpy permutation per epoch, cut by `batch_sizes`: every
+training row once per epoch) and dropout masks (`dropout.py`: a hash of the step's key and the unit).
+Adam is torch's fused kernel. The batched study trainer (`batched.py`) uses exactly the same streams
+and the same Adam kernel, so a study fold model equals `train_model` with the same data and seed up
+to float rounding.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ import torch.nn.functional as F
 from toolchain.config import to_dict
 from toolchain.errors import ToolchainError
 from toolchain.interface import N_INPUTS
+from toolchain.training.dropout import keep_mask, keep_scale, keep_threshold, step_keys
 from toolchain.training.model import FCNN, Standardizer
 
 EVAL_CHUNK = 65536  # rows per forward pass when evaluating; bounds memory, not results
@@ -43,15 +44,16 @@ class TrainConfig:
     adam_eps: float = 1e-8
     patience: int = 10          # epochs without a validation improvement before stopping
     min_delta: float = 0.0      # an improvement must lower the best validation MSE by more than this
-    mask_chunk: int = 64        # dropout masks are drawn this many steps per generator call (speed only)
     dtype: str = "float32"      # "float64" only for numerics checks (batched vs single trainer)
 
     def __post_init__(self) -> None:
         if self.dtype not in TORCH_DTYPES:
             raise ToolchainError(f"training config: dtype must be one of {', '.join(TORCH_DTYPES)}, got {self.dtype!r}")
-        for name in ("epochs", "batch_size", "patience", "mask_chunk"):
+        for name in ("epochs", "patience"):
             if int(getattr(self, name)) < 1:
                 raise ToolchainError(f"training config: {name} must be >= 1, got {getattr(self, name)}")
+        if int(self.batch_size) < 2:
+            raise ToolchainError(f"training config: batch_size must be >= 2 (BatchNorm), got {self.batch_size}")
         if not self.lr > 0:
             raise ToolchainError(f"training config: lr must be > 0, got {self.lr}")
         self.betas = (float(self.betas[0]), float(self.betas[1]))
@@ -96,43 +98,40 @@ def init_fcnn(init_seed: int, dtype: torch.dtype = torch.float32) -> FCNN:
         return FCNN().to(dtype)
 
 
-def epoch_batches(rng: np.random.Generator, n: int, batch_size: int) -> np.ndarray:
-    """Indices [n_steps, batch_size] of one shuffled epoch; the last partial batch is dropped."""
-    n_steps = n // batch_size
-    return rng.permutation(n)[: n_steps * batch_size].reshape(n_steps, batch_size)
+def batch_sizes(n: int, batch_size: int) -> np.ndarray:
+    """Rows of each batch of an epoch over n rows: full batches and a last partial one of
+    n mod batch_size rows. BatchNorm needs two rows, so a remainder of one row is not a batch of its
+    own: the last full batch and that row are cut into two batches (33 + 32 rows for 64)."""
+    if n < 2:
+        raise ToolchainError(f"training split has {n} sample(s); BatchNorm needs batches of at least 2")
+    full, rest = divmod(n, batch_size)
+    sizes = [batch_size] * full + ([rest] if rest else [])
+    if rest == 1 and full > 0:
+        sizes[-2:] = [(batch_size + 2) // 2, (batch_size + 1) // 2]
+    return np.asarray(sizes, dtype=np.int64)
 
 
-class DropoutStream:
-    """Dropout keep-masks of one model from its own PCG64 generator.
-
-    Each training step takes the next ceil(layers * batch * width / 2) raw 64-bit outputs, read as
-    little-endian uint32 pairs; a unit is kept when its uint32 is >= round(p * 2^32) (so the drop rate
-    is p to 1e-10). Steps never share a 64-bit word, so drawing n steps in one call or one by one
-    gives the same masks: the chunk size is a speed knob, not part of the seed's meaning."""
-
-    def __init__(self, seed: int, batch_size: int, n_layers: int, width: int, p: float) -> None:
-        self.bits = np.random.PCG64(int(seed))
-        self.step_shape = (n_layers, batch_size, width)
-        self.units = n_layers * batch_size * width
-        self.words = (self.units + 1) // 2  # 64-bit words per step
-        self.threshold = np.uint32(min(round(p * 2.0 ** 32), 2 ** 32 - 1))
-        self.p = p
-        self.scale = 1.0 / (1.0 - p) if p < 1 else 0.0  # inverted dropout; 1.25 is exact for p = 0.2
-
-    def draw(self, n_steps: int, out: np.ndarray | None = None) -> np.ndarray:
-        """Keep-masks (bool) [n_steps, layer, batch, width] of the next `n_steps` steps; `out` (any
-        bool array of that shape, e.g. a strided slice of a bigger buffer) receives them in place."""
-        words = self.bits.random_raw(n_steps * self.words).reshape(n_steps, self.words)
-        units = words.view(np.uint32)[:, : self.units].reshape(n_steps, *self.step_shape)
-        if out is None:
-            out = np.empty(units.shape, dtype=bool)
-        return np.greater_equal(units, self.threshold, out=out)
+def epoch_batches(rng: np.random.Generator, n: int, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
+    """One shuffled epoch: row indices [n_steps, batch_size] (a partial batch padded with zeros) and
+    the rows in use of each step [n_steps]. Every row is in exactly one batch."""
+    sizes = batch_sizes(n, batch_size)
+    order = rng.permutation(n)
+    rows = np.zeros((len(sizes), batch_size), dtype=np.int64)
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    for step in np.flatnonzero(sizes < batch_size):
+        rows[step, : sizes[step]] = order[starts[step]: starts[step] + sizes[step]]
+    full = sizes == batch_size
+    rows[full] = order[: int(full.sum()) * batch_size].reshape(-1, batch_size)
+    return rows, sizes
 
 
-def dropout_masks(keep: np.ndarray, scale: float, dtype: torch.dtype) -> torch.Tensor:
-    """Inverted-dropout multipliers from keep-masks: 0 where a unit is dropped, `scale` where kept
-    (the same arithmetic in both trainers; read as uint8, the cast is a fast vectorised one)."""
-    return torch.from_numpy(keep.view(np.uint8)).to(dtype).mul_(scale)
+def step_dropout(dropout_seed: int, step: int, n_layers: int, width: int, n_rows: int, config: TrainConfig,
+                 p: float, dtype: torch.dtype) -> torch.Tensor:
+    """Dropout multipliers [layer, n_rows, width] of one step of `train_model` (see `dropout.py`)."""
+    key = step_keys(np.array([dropout_seed]), np.array([step]))[0]
+    keep = keep_mask(key, n_layers, width, config.batch_size, keep_threshold(p))[:, :, :n_rows]
+    mask = torch.from_numpy(np.ascontiguousarray(keep.transpose(0, 2, 1)).view(np.uint8))
+    return mask.to(dtype).mul_(keep_scale(p))
 
 
 def drop_pre_norm_bias_grads(model: FCNN) -> None:
@@ -210,9 +209,7 @@ def train_model(
     config = config or TrainConfig()
     x_train, y_train = check_xy(x_train, y_train, "training split")
     x_val, y_val = check_xy(x_val, y_val, "validation split")
-    if len(x_train) < config.batch_size:
-        raise ToolchainError(f"training split has {len(x_train)} samples, fewer than one batch of "
-                             f"{config.batch_size}; use more data or a smaller batch_size")
+    batch_sizes(len(x_train), config.batch_size)  # raises on a split too small for one batch
     if len(x_val) == 0:
         raise ToolchainError("validation split is empty; early stopping needs validation samples")
 
@@ -230,7 +227,7 @@ def train_model(
                                  fused=True)
     order_rng = np.random.default_rng(order_seed)
     width = model.block_layers()[0][0].out_features
-    stream = DropoutStream(dropout_seed, config.batch_size, len(model.blocks), width, p)
+    n_layers, step = len(model.blocks), 0
 
     history: dict[str, list[float]] = {"train_loss": [], "val_loss": []}
     best_val, best_epoch, bad_epochs = float("inf"), 0, 0
@@ -238,11 +235,12 @@ def train_model(
     stopped_early = False
     for epoch in range(1, config.epochs + 1):
         model.train()
-        batches = torch.from_numpy(epoch_batches(order_rng, len(xt), config.batch_size))
+        rows, sizes = epoch_batches(order_rng, len(xt), config.batch_size)
         loss_sum = 0.0
-        for step in range(len(batches)):
-            mask = dropout_masks(stream.draw(1)[0], stream.scale, dtype) if p > 0 else None
-            idx = batches[step]
+        for batch_rows, n_rows in zip(rows, sizes):
+            mask = step_dropout(dropout_seed, step, n_layers, width, int(n_rows), config, p, dtype) if p > 0 else None
+            idx = torch.from_numpy(batch_rows[:n_rows])
+            step += 1
             pred = forward_with_masks(model, xt[idx], mask)
             loss = F.mse_loss(pred[:, 0], yt[idx])
             optimizer.zero_grad(set_to_none=True)
@@ -252,7 +250,7 @@ def train_model(
             loss_sum += float(loss.detach())
         model.eval()
         val = float(np.mean((predict_standardized(model, xv) - yv) ** 2, dtype=np.float64))
-        history["train_loss"].append(loss_sum / len(batches))
+        history["train_loss"].append(loss_sum / len(sizes))
         history["val_loss"].append(val)
         if val < best_val - config.min_delta:
             best_val, best_epoch, bad_epochs = val, epoch, 0
