@@ -219,15 +219,17 @@ def _train_batched(pool_x: np.ndarray, pool_y: np.ndarray, jobs: list[ModelJob],
         rm, rv, nb = run_mean[:, sel_dev], run_var[:, sel_dev], n_batches[sel]
         loss_sum = torch.zeros(k_all, dtype=torch.float64, device=device)
         step0 = adam_steps[order].astype(np.uint64)  # each model's dropout step counter at this epoch's start
+        views: dict[int, tuple[Params, Params, StepRows]] = {}  # per active count: prefix views, full-batch rows
         for s in range(int(steps[0])):
             k, c = int(active[s]), s % GATHER_STEPS
             if c == 0:
                 xc, yc = source.gather(rows_t[:k, s:s + GATHER_STEPS], sel[:k])
             keys = step_keys(dropout_seeds[order[:k]], step0[:k] + np.uint64(s))
-            step_rows = StepRows.of(sizes[:k, s], batch, dtype, device)
-            part = (params, grads) if k == k_all else (params.prefix(k), grads.prefix(k))
-            loss = train_step(layout, blocks, part[0], part[1], xc[:k, c], yc[:k, c], step_rows, keys,
-                              rm[:, :k], rv[:, :k])
+            if k not in views:
+                views[k] = (params.prefix(k), grads.prefix(k), StepRows.of(np.full(k, batch), batch, dtype, device))
+            p_k, g_k, full_rows = views[k]
+            step_rows = full_rows if (sizes[:k, s] == batch).all() else StepRows.of(sizes[:k, s], batch, dtype, device)
+            loss = train_step(layout, blocks, p_k, g_k, xc[:k, c], yc[:k, c], step_rows, keys, rm[:, :k], rv[:, :k])
             adam.step(k)
             loss_sum[:k] += loss.double()
             nb[:k] += 1
