@@ -120,7 +120,7 @@ def train_batched(
     On the CPU it runs with `INTRA_OP_THREADS` torch threads (restored afterwards) and the native
     kernels where they build (`native.py`); on `device` "cuda" or "mps" the same step in torch ops."""
     config = config or TrainConfig()
-    dev = _device(device, config)
+    dev = training_device(device, config)
     threads = torch.get_num_threads()
     torch.set_num_threads(INTRA_OP_THREADS)
     try:
@@ -130,7 +130,8 @@ def train_batched(
         torch.set_num_threads(threads)
 
 
-def _device(name: str, config: TrainConfig) -> torch.device:
+def training_device(name: str, config: TrainConfig) -> torch.device:
+    """The torch device `name` names, or a ToolchainError saying why it cannot train there."""
     if name not in DEVICES:
         raise ToolchainError(f"training device must be one of {', '.join(DEVICES)}, got {name!r}")
     seen = {"cpu": True, "cuda": torch.cuda.is_available(), "mps": torch.backends.mps.is_available()}

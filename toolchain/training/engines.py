@@ -25,7 +25,7 @@ import numpy as np
 from tqdm import tqdm
 
 from toolchain.errors import ToolchainError
-from toolchain.training.batched import DEVICES, ModelJob, train_batched
+from toolchain.training.batched import DEVICES, ModelJob, train_batched, training_device
 from toolchain.training.trainer import TrainConfig, TrainedModel
 
 ENGINES = ("local", "ray")
@@ -51,6 +51,8 @@ class Engine:
             raise ToolchainError(f"--engine {self.name!r}: choose one of {', '.join(ENGINES)}")
         if self.device not in DEVICES:
             raise ToolchainError(f"--device {self.device!r}: choose one of {', '.join(DEVICES)}")
+        if self.name == "local":  # on Ray the device is the workers' and is checked there
+            training_device(self.device, TrainConfig())
         if self.name == "ray":
             ray_module()
 
