@@ -30,6 +30,7 @@ import numpy as np
 import torch
 
 from toolchain.errors import ToolchainError
+from toolchain.interface import N_INPUTS
 from toolchain.training.dropout import step_keys
 from toolchain.training.model import FCNN, Standardizer
 from toolchain.training.native import load as load_native
@@ -44,10 +45,11 @@ from toolchain.training.trainer import (
     model_seeds,
 )
 
-EVAL_ROWS = 1 << 18  # models x rows per validation forward pass
+EVAL_ROWS = 1 << 13  # models x rows per validation forward pass: activations stay in cache (3x faster than 2^18)
 GATHER_STEPS = 64  # steps whose batches are gathered and standardized at once
 INTRA_OP_THREADS = 1  # each op is small (models x 50 x 64): extra threads cost more than they give
 DEVICES = ("cpu", "cuda", "mps")
+PACKED_WIDTH = 16  # pool row: the 14 inputs, the target, one pad
 
 
 @dataclass
@@ -275,8 +277,11 @@ class _RowSource:
                  device: torch.device) -> None:
         pool_x = np.asarray(pool_x)
         self.standardizers = [Standardizer.fit(pool_x[j.train_idx]) for j in jobs]
-        self.x = torch.tensor(pool_x, dtype=dtype)
-        self.y = torch.tensor(np.asarray(pool_y), dtype=dtype)
+        # x and y side by side, padded to 16 values: a row of float32 is one 64-byte cache line, and a
+        # random row of a pool of millions costs one cache miss instead of two.
+        self.xy = torch.zeros(len(pool_x), PACKED_WIDTH, dtype=dtype)
+        self.xy[:, :N_INPUTS] = torch.from_numpy(np.ascontiguousarray(pool_x, dtype=np.float64)).to(dtype)
+        self.xy[:, N_INPUTS] = torch.from_numpy(np.ascontiguousarray(pool_y, dtype=np.float64)).to(dtype)
         self.train_rows = [np.asarray(j.train_idx, dtype=np.int64) for j in jobs]
         self.val_rows = [np.asarray(j.val_idx, dtype=np.int64) for j in jobs]
         self.mean = torch.tensor(np.stack([s.mean for s in self.standardizers]), dtype=dtype)
@@ -285,18 +290,17 @@ class _RowSource:
 
     def gather(self, rows: torch.Tensor, models: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Standardized inputs [k, ..., 14] and targets [k, ...] of `rows` [k, ...] of the k `models`."""
-        x = self.x.index_select(0, rows.reshape(-1)).view(*rows.shape, -1)
+        xy = self.xy.index_select(0, rows.reshape(-1)).view(*rows.shape, PACKED_WIDTH)
         shape = (len(models),) + (1,) * (rows.dim() - 1) + (-1,)
-        x = (x - self.mean[models].view(shape)) / self.std[models].view(shape)
-        y = self.y.index_select(0, rows.reshape(-1)).view(rows.shape)
-        return x.to(self.device), y.to(self.device)
+        x = (xy[..., :N_INPUTS] - self.mean[models].view(shape)) / self.std[models].view(shape)
+        return x.to(self.device), xy[..., N_INPUTS].to(self.device)
 
 
 def _validate(layout: ParamLayout, params: Params, rm: torch.Tensor, rv: torch.Tensor, source: _RowSource,
               models: torch.Tensor, val_idx: np.ndarray, n_val: np.ndarray) -> np.ndarray:
     """Eval-mode validation MSE of each packed model on its own (padded) validation rows."""
     k = len(val_idx)
-    rows = max(1024, EVAL_ROWS // k)
+    rows = max(256, EVAL_ROWS // k)
     sums = torch.zeros(k, dtype=torch.float64, device=source.device)
     idx_all = torch.from_numpy(val_idx)
     limit = torch.from_numpy(n_val).unsqueeze(1).to(source.device)
