@@ -237,7 +237,7 @@ def _train_batched(pool_x: np.ndarray, pool_y: np.ndarray, jobs: list[ModelJob],
             loss_sum[:k] += loss.double()
             nb[:k] += 1
 
-        val = _validate(layout, params, rm, rv, source, sel, val_pad[order], n_val[order])
+        val = _validate(layout, w, rm, rv, source, sel, val_pad[order], n_val[order])
         flat[sel_dev], exp_avg[sel_dev], exp_avg_sq[sel_dev], adam_steps[order] = w, ea, eas, adam.steps()
         run_mean[:, sel_dev], run_var[:, sel_dev], n_batches[sel] = rm, rv, nb
         improved = []
@@ -296,21 +296,33 @@ class _RowSource:
         return x.to(self.device), xy[..., N_INPUTS].to(self.device)
 
 
-def _validate(layout: ParamLayout, params: Params, rm: torch.Tensor, rv: torch.Tensor, source: _RowSource,
+def _validate(layout: ParamLayout, w: torch.Tensor, rm: torch.Tensor, rv: torch.Tensor, source: _RowSource,
               models: torch.Tensor, val_idx: np.ndarray, n_val: np.ndarray) -> np.ndarray:
-    """Eval-mode validation MSE of each packed model on its own (padded) validation rows."""
+    """Eval-mode validation MSE of each packed model on its own (padded) validation rows.
+
+    The models are taken in decreasing order of validation rows, so each pass over a block of rows
+    computes only the prefix of models that still have rows there."""
     k = len(val_idx)
+    order = np.argsort(-n_val, kind="stable")
+    n_sorted = n_val[order]
+    perm = torch.from_numpy(order).to(w.device)
+    params = layout.unpack(w[perm])
+    rm, rv = rm[:, perm], rv[:, perm]
     rows = max(256, EVAL_ROWS // k)
     sums = torch.zeros(k, dtype=torch.float64, device=source.device)
-    idx_all = torch.from_numpy(val_idx)
-    limit = torch.from_numpy(n_val).unsqueeze(1).to(source.device)
-    for start in range(0, val_idx.shape[1], rows):
-        idx = idx_all[:, start:start + rows]
-        x, y = source.gather(idx, models)
-        out = _eval_forward(layout, params, x, rm, rv)
-        valid = torch.arange(start, start + idx.shape[1], device=source.device).unsqueeze(0) < limit
-        sums += torch.where(valid, (out - y) ** 2, 0.0).double().sum(dim=1)
-    return (sums.cpu() / torch.from_numpy(n_val)).numpy()
+    idx_all = torch.from_numpy(val_idx[order])
+    limit = torch.from_numpy(n_sorted).unsqueeze(1).to(source.device)
+    sorted_models = models[torch.from_numpy(order)]
+    for start in range(0, int(n_sorted[0]), rows):
+        kc = int((n_sorted > start).sum())
+        idx = idx_all[:kc, start:start + rows]
+        x, y = source.gather(idx, sorted_models[:kc])
+        out = _eval_forward(layout, params.prefix(kc), x, rm[:, :kc], rv[:, :kc])
+        valid = torch.arange(start, start + idx.shape[1], device=source.device).unsqueeze(0) < limit[:kc]
+        sums[:kc] += torch.where(valid, (out - y) ** 2, 0.0).double().sum(dim=1)
+    mse = np.empty(k)
+    mse[order] = (sums.cpu() / torch.from_numpy(n_sorted)).numpy()
+    return mse
 
 
 def _export(layout: ParamLayout, best: dict[str, torch.Tensor], m: int, standardizer: Standardizer,
