@@ -6,7 +6,8 @@ Usage: python benchmarks/study_projection.py [--throughput benchmarks/results/st
 
 1. The batched step's cost on one worker (one thread) is measured here as t(k) = a + b * k for k models
    in a step: one epoch of k equal synthetic models (38,400 rows each, batch 64) for k = 1, 4, 12, 36,
-   fitted by least squares. a is the step's fixed cost (Python, op dispatch), b the cost per model.
+   timed from the trainer's "ready" line to its epoch line (no set-up), fitted by least squares. a is
+   the step's fixed cost (Python, op dispatch), b the cost per model.
 2. The twin's study plan gives every model's training rows, so its steps per epoch. A group of models
    (one task, `--models-per-task` = ceil(36 / workers)) costs sum over its steps of t(active models);
    an epoch on W workers costs its slowest group: the largest model bounds the time however many
@@ -25,6 +26,7 @@ import math
 import os
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +46,10 @@ EPOCHS = (28, 100)
 SAMPLE = Path(os.environ.get("TOOLCHAIN_SHARED_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
 
 
+def _stamper(stamps: list[float]) -> Callable[[str], None]:
+    return lambda _line: stamps.append(time.perf_counter())
+
+
 def step_cost() -> tuple[float, float, dict[int, float]]:
     """(a, b) of t(k) = a + b k in seconds, and the measured seconds per step for each probe k."""
     rng = np.random.default_rng(0)
@@ -53,9 +59,9 @@ def step_cost() -> tuple[float, float, dict[int, float]]:
     per_step = {}
     for k in PROBE_MODELS:
         jobs = [ModelJob(rng.permutation(rows * 2)[:rows], np.arange(256), seed=s) for s in range(k)]
-        t0 = time.perf_counter()
-        train_batched(x, y, jobs, TrainConfig(epochs=1))
-        per_step[k] = (time.perf_counter() - t0) / PROBE_STEPS
+        stamps: list[float] = []
+        train_batched(x, y, jobs, TrainConfig(epochs=1), progress=_stamper(stamps))
+        per_step[k] = (stamps[-1] - stamps[0]) / PROBE_STEPS
         print(f"[study_projection] {k} models: {per_step[k] * 1e3:.2f} ms per step", file=sys.stderr, flush=True)
     ks = np.array(list(per_step))
     b, a = np.polyfit(ks, np.array(list(per_step.values())), 1)

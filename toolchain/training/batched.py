@@ -171,8 +171,6 @@ def _train_batched(pool_x: np.ndarray, pool_y: np.ndarray, jobs: list[ModelJob],
 
     dtype = TORCH_DTYPES[config.dtype]
     blocks, blocks_name = _blocks(layout, dtype, device)
-    if progress is not None:
-        progress(f"{n_models} models, {int(n_train.sum()):,} training rows per epoch; elementwise step: {blocks_name}")
     source = _RowSource(pool_x, pool_y, jobs, dtype, device)
     seeds = [model_seeds(j.seed) for j in jobs]
     order_rngs = [np.random.default_rng(s[1]) for s in seeds]
@@ -196,6 +194,8 @@ def _train_batched(pool_x: np.ndarray, pool_y: np.ndarray, jobs: list[ModelJob],
     stopped_early = np.zeros(n_models, dtype=bool)
     history: list[dict[str, list[float]]] = [{"train_loss": [], "val_loss": []} for _ in jobs]
 
+    if progress is not None:
+        progress(f"{n_models} models, {int(n_train.sum()):,} training rows per epoch; elementwise step: {blocks_name}")
     for epoch in range(1, config.epochs + 1):
         if not alive.any():
             break
