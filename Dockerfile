@@ -10,7 +10,7 @@ ENV PIP_EXTRA_INDEX_URL=${PIP_EXTRA_INDEX_URL} \
     PIP_NO_CACHE_DIR=1 \
     PYTHONDONTWRITEBYTECODE=1
 
-# gcc/make: host firmware library; cmake: the exported library's CMakeLists.txt (its test);
+# gcc/make: host firmware library and the study trainer's native kernels; cmake: the exported library's CMakeLists.txt (its test);
 # gcc-arm-none-eabi + newlib: Cortex-M4 image; qemu: runs it;
 # valgrind: the inference node's instruction count (toolchain bench); rt-tests: cyclictest, the
 # machine's wake-up floor in benchmarks/hil_latency.py.

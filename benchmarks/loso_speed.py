@@ -37,7 +37,7 @@ from toolchain.interface import INPUT_COLUMNS, TARGET_COLUMN
 from toolchain.training.batched import train_batched
 from toolchain.training.model import Standardizer
 from toolchain.training.study import StudyConfig, plan_study
-from toolchain.training.trainer import TrainConfig, init_fcnn, model_seeds
+from toolchain.training.trainer import TrainConfig, batch_sizes, init_fcnn, model_seeds
 
 GOAL = 10.0
 PAPER_TASKS = ["normal_walk", "stairs_up", "stairs_down", "lunges", "jump", "cutting", "sit_to_stand", "lift_weight"]
@@ -50,7 +50,9 @@ def train_one_dataloader(x_tr: np.ndarray, y_tr: np.ndarray, x_va: np.ndarray, y
     init_seed, order_seed, _ = model_seeds(seed)
     standardizer = Standardizer.fit(x_tr)
     train = TensorDataset(torch.from_numpy(standardizer.transform(x_tr)), torch.from_numpy(y_tr.astype(np.float32)))
-    loader = DataLoader(train, batch_size=cfg.batch_size, shuffle=True, drop_last=True,
+    # Every row once per epoch, as the toolchain trains; only a lone last row is dropped (BatchNorm
+    # rejects a 1-row batch; the toolchain's trainers cut the last 65 rows 33 + 32 instead).
+    loader = DataLoader(train, batch_size=cfg.batch_size, shuffle=True, drop_last=len(train) % cfg.batch_size == 1,
                         generator=torch.Generator().manual_seed(order_seed))
     xv, yv = torch.from_numpy(standardizer.transform(x_va)), torch.from_numpy(y_va.astype(np.float32))
     model = init_fcnn(init_seed)
@@ -134,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{timed['sequential'][0]:.1f} s: {ratio:.1f}x", file=sys.stderr)
 
     speedup = float(np.median([rep["speedup"] for rep in repeats]))
-    steps = int(sum(len(j.train_idx) // cfg.batch_size for j in plan.jobs) * args.epochs)
+    steps = int(sum(len(batch_sizes(len(j.train_idx), cfg.batch_size)) for j in plan.jobs) * args.epochs)
     result = {
         "benchmark": "loso_speed",
         "what": "LOSO study training: all fold x condition models batched vs one after another (DataLoader loop)",

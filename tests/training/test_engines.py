@@ -11,7 +11,9 @@ import torch
 
 from toolchain.errors import ToolchainError
 from toolchain.interface import INPUT_COLUMNS, TARGET_COLUMN
+from toolchain.training import engines
 from toolchain.training.engines import Engine, model_groups, train_models
+from toolchain.training.native import NativeStatus
 from toolchain.training.study import StudyConfig, plan_study
 
 TASKS = ["normal_walk", "stairs_up", "sit_to_stand"]
@@ -47,6 +49,14 @@ def test_local_groups_equal_separate_batched_runs(small_plan):
     alone = train_models(x, y, plan.jobs[2:4], config.train, Engine("local"), models_per_task=0)
     assert len(grouped) == len(plan.jobs) == 6
     assert all(_same(a, b) for a, b in zip(grouped[2:4], alone))
+
+
+def test_a_worker_without_the_drivers_kernels_refuses(small_plan, monkeypatch):
+    # A Ray task runs _train_group; a CPU worker whose step would round differently from the driver's says so.
+    config, plan, x, y = small_plan
+    monkeypatch.setattr(engines, "load_native", lambda: NativeStatus(None, "no C compiler (test)"))
+    with pytest.raises(ToolchainError, match="no C compiler .test.*driver has native kernels"):
+        engines._train_group(x, y, plan.jobs[:1], config.train, "cpu", driver_native=True)
 
 
 def test_unknown_engine_is_an_error():

@@ -44,9 +44,24 @@ def test_no_compiler_is_named(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_failing_compiler_is_named_and_leaves_nothing(tmp_path, monkeypatch: pytest.MonkeyPatch) -> None:
     fake = tmp_path / "bin" / "cc"
     fake.parent.mkdir()
-    fake.write_text("#!/bin/sh\n[ \"$1\" = --version ] && echo fake-cc 1.0 && exit 0\necho 'error: broken' >&2\nexit 1\n")
+    fake.write_text("#!/bin/sh\n[ \"$1\" = --version ] && echo fake-cc 1.0 && exit 0\n"
+                    "echo 'error: broken' >&2\nexit 1\n")
     fake.chmod(0o755)
     monkeypatch.setenv("CC", str(fake))
     status = native.load()
     assert status.kernels is None and "failed on fcnn_blocks.c" in status.reason and "broken" in status.reason
     assert not list((tmp_path / "cache").iterdir())
+
+
+def test_cc_may_carry_a_launcher(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("CC", "env gcc")
+    status = native.load()
+    assert status.kernels is not None and "(env gcc," in status.reason
+
+
+def test_unwritable_cache_names_the_setting(tmp_path, monkeypatch: pytest.MonkeyPatch) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    monkeypatch.setenv("TOOLCHAIN_CACHE_DIR", str(blocker / "cache"))
+    status = native.load()
+    assert status.kernels is None and "TOOLCHAIN_CACHE_DIR" in status.reason

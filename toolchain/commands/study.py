@@ -114,6 +114,10 @@ def run(args: argparse.Namespace) -> int:
     if args.models_per_task is not None:
         config = dataclasses.replace(config, models_per_task=args.models_per_task)
     engine = Engine(args.engine, address=args.address, device=args.device)
+    if engine.name == "local":  # with the study's own training config (e.g. float64 on MPS), before loading data
+        from toolchain.training.batched import training_device
+
+        training_device(engine.device, config.train)
     if args.data is not None and not Path(args.data).exists():
         raise ToolchainError(f"--data {args.data}: no such folder; give a ProcessedData root or leave --data out")
     root = Path(args.data) if args.data is not None else Path(ensure_twin(quick=args.quick, seed=config.seed))

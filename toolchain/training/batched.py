@@ -144,6 +144,11 @@ def training_device(name: str, config: TrainConfig) -> torch.device:
     return torch.device(name)
 
 
+def _sum_dtype(device: torch.device) -> torch.dtype:
+    """Loss sums in float64, except on MPS, which has no float64."""
+    return torch.float32 if device.type == "mps" else torch.float64
+
+
 def _blocks(layout: ParamLayout, dtype: torch.dtype, device: torch.device) -> tuple[Blocks, str]:
     if device.type != "cpu":
         return TorchBlocks(layout), f"torch ops on {device}"
@@ -220,7 +225,7 @@ def _train_batched(pool_x: np.ndarray, pool_y: np.ndarray, jobs: list[ModelJob],
         adam = _Adam(w, grad, ea, eas, adam_steps[order], steps, config)
         params, grads = layout.unpack(w), layout.unpack(grad)
         rm, rv, nb = run_mean[:, sel_dev], run_var[:, sel_dev], n_batches[sel]
-        loss_sum = torch.zeros(k_all, dtype=torch.float64, device=device)
+        loss_sum = torch.zeros(k_all, dtype=_sum_dtype(device), device=device)
         step0 = adam_steps[order].astype(np.uint64)  # each model's dropout step counter at this epoch's start
         views: dict[int, tuple[Params, Params, StepRows]] = {}  # per active count: prefix views, full-batch rows
         for s in range(int(steps[0])):
@@ -234,7 +239,7 @@ def _train_batched(pool_x: np.ndarray, pool_y: np.ndarray, jobs: list[ModelJob],
             step_rows = full_rows if (sizes[:k, s] == batch).all() else StepRows.of(sizes[:k, s], batch, dtype, device)
             loss = train_step(layout, blocks, p_k, g_k, xc[:k, c], yc[:k, c], step_rows, keys, rm[:, :k], rv[:, :k])
             adam.step(k)
-            loss_sum[:k] += loss.double()
+            loss_sum[:k] += loss.to(loss_sum.dtype)
             nb[:k] += 1
 
         val = _validate(layout, w, rm, rv, source, sel, val_pad[order], n_val[order])
@@ -309,7 +314,7 @@ def _validate(layout: ParamLayout, w: torch.Tensor, rm: torch.Tensor, rv: torch.
     params = layout.unpack(w[perm])
     rm, rv = rm[:, perm], rv[:, perm]
     rows = max(256, EVAL_ROWS // k)
-    sums = torch.zeros(k, dtype=torch.float64, device=source.device)
+    sums = torch.zeros(k, dtype=_sum_dtype(source.device), device=source.device)
     idx_all = torch.from_numpy(val_idx[order])
     limit = torch.from_numpy(n_sorted).unsqueeze(1).to(source.device)
     sorted_models = models[torch.from_numpy(order)]
@@ -319,9 +324,9 @@ def _validate(layout: ParamLayout, w: torch.Tensor, rm: torch.Tensor, rv: torch.
         x, y = source.gather(idx, sorted_models[:kc])
         out = _eval_forward(layout, params.prefix(kc), x, rm[:, :kc], rv[:, :kc])
         valid = torch.arange(start, start + idx.shape[1], device=source.device).unsqueeze(0) < limit[:kc]
-        sums[:kc] += torch.where(valid, (out - y) ** 2, 0.0).double().sum(dim=1)
+        sums[:kc] += torch.where(valid, (out - y) ** 2, 0.0).to(sums.dtype).sum(dim=1)
     mse = np.empty(k)
-    mse[order] = (sums.cpu() / torch.from_numpy(n_sorted)).numpy()
+    mse[order] = sums.cpu().double().numpy() / n_sorted
     return mse
 
 

@@ -10,7 +10,9 @@ partial batch) is kept when
 with `mix32` the 32-bit finalizer (xorshift-multiply, constants 0x7feb352d and 0x846ca68b). A kept
 unit is multiplied by 1 / (1 - p). The single-model trainer evaluates this here with numpy; the
 batched trainer's native kernels (kernels/fcnn_blocks.c) evaluate the same function inside the
-forward pass, so its masks never touch memory. Both give the same masks bit for bit (tested).
+forward pass (through the function the library exports as `fcnn_dropout_bits`), so its masks never
+touch memory. Both give the same bits (tests/training/test_dropout.py) and the same models
+(tests/training/test_batched.py).
 """
 
 from __future__ import annotations

@@ -26,6 +26,7 @@ from tqdm import tqdm
 
 from toolchain.errors import ToolchainError
 from toolchain.training.batched import DEVICES, ModelJob, train_batched, training_device
+from toolchain.training.native import load as load_native
 from toolchain.training.trainer import TrainConfig, TrainedModel
 
 ENGINES = ("local", "ray")
@@ -66,7 +67,15 @@ def model_groups(n_jobs: int, models_per_task: int) -> list[list[int]]:
 
 
 def _train_group(pool_x: np.ndarray, pool_y: np.ndarray, jobs: list[ModelJob], config: TrainConfig,
-                 device: str) -> list[TrainedModel]:
+                 device: str, driver_native: bool) -> list[TrainedModel]:
+    """One Ray task. A CPU worker must run the step the driver would (native kernels or torch ops):
+    the two round differently, and the models would silently differ from an in-process run."""
+    if device == "cpu" and (load_native().kernels is not None) != driver_native:
+        import socket
+
+        raise ToolchainError(f"Ray worker {socket.gethostname()}: {load_native().reason}, where the driver "
+                             f"{'has' if driver_native else 'has no'} native kernels; install the same compiler "
+                             "on every machine (or set TOOLCHAIN_NATIVE_KERNELS=0 everywhere)")
     return train_batched(pool_x, pool_y, jobs, config, progress=None, device=device)
 
 
@@ -104,9 +113,13 @@ def _train_on_ray(pool_x: np.ndarray, pool_y: np.ndarray, jobs: list[ModelJob], 
             raise ToolchainError(f"--engine ray{f' --address {engine.address}' if engine.address else ''}: "
                                  f"cannot reach the cluster: {exc}") from None
     try:
+        if engine.device == "cuda" and ray.cluster_resources().get("GPU", 0) < 1:
+            raise ToolchainError("--device cuda on Ray: the cluster has no GPU (ray.cluster_resources() lists "
+                                 "none); start the workers on GPU machines or leave --device out")
         x_ref, y_ref = ray.put(np.ascontiguousarray(pool_x)), ray.put(np.ascontiguousarray(pool_y))
+        driver_native = load_native().kernels is not None
         remote = ray.remote(num_cpus=1, num_gpus=1 if engine.device == "cuda" else 0)(_train_group)
-        pending = {remote.remote(x_ref, y_ref, [jobs[i] for i in group], config, engine.device): g
+        pending = {remote.remote(x_ref, y_ref, [jobs[i] for i in group], config, engine.device, driver_native): g
                    for g, group in enumerate(groups)}
         results: dict[int, list[TrainedModel]] = {}
         with tqdm(total=len(jobs), unit="model", desc=f"study on ray ({len(groups)} tasks)",
@@ -114,7 +127,12 @@ def _train_on_ray(pool_x: np.ndarray, pool_y: np.ndarray, jobs: list[ModelJob], 
             while pending:
                 ready, _ = ray.wait(list(pending), num_returns=1)
                 g = pending.pop(ready[0])
-                results[g] = ray.get(ready[0])
+                try:
+                    results[g] = ray.get(ready[0])
+                except ray.exceptions.RayTaskError as exc:  # a worker's ToolchainError, without Ray's wrapping
+                    if isinstance(exc.cause, ToolchainError):
+                        raise exc.cause from None
+                    raise
                 bar.update(len(groups[g]))
     finally:
         if started:

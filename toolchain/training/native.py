@@ -2,10 +2,12 @@
 first use and cached, and loaded with ctypes.
 
 The library is cached under `$TOOLCHAIN_CACHE_DIR` (default `$XDG_CACHE_HOME/toolchain`, else
-`~/.cache/toolchain`) by a hash of its source, compiler and flags, written to a temporary name and
-renamed, so concurrent processes (Ray workers, parallel tests) never load a half-written file.
-Without a compiler, or with `TOOLCHAIN_NATIVE_KERNELS=0`, `load()` returns None and says why; the
-trainer then runs the same step in torch operations (slower on a CPU, the path on CUDA/MPS).
+`~/.cache/toolchain`) by a hash of its source, compiler, flags and the machine's architecture, written
+to a temporary name and renamed, so concurrent processes (Ray workers, parallel tests) never load a
+half-written file. `$CC` may carry flags (`ccache gcc`). Without a compiler, with
+`TOOLCHAIN_NATIVE_KERNELS=0`, or when the build fails, `load()` returns a `NativeStatus` without kernels
+and with the reason; the trainer then runs the same step in torch operations (slower on a CPU, the
+path on CUDA/MPS).
 """
 
 from __future__ import annotations
@@ -13,6 +15,8 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+import platform
+import shlex
 import shutil
 import subprocess
 import tempfile
@@ -52,27 +56,38 @@ def cache_dir() -> Path:
     return Path(base) / "toolchain"
 
 
-def _compiler() -> str | None:
-    for name in (os.environ.get("CC"), "cc", "gcc", "clang"):
-        if name and shutil.which(name):
-            return name
+def _compiler() -> list[str] | None:
+    """The compiler command: $CC (split like a shell would), else cc, gcc or clang on PATH."""
+    given = shlex.split(os.environ.get("CC", ""))
+    for command in (given, ["cc"], ["gcc"], ["clang"]):
+        if command and shutil.which(command[0]):
+            return command
     return None
 
 
-def _build(cc: str) -> Path:
-    version = subprocess.run([cc, "--version"], capture_output=True, text=True).stdout
-    key = "\0".join([*(p.read_text() for p in SOURCES), cc, version, *CFLAGS])
+def _run(command: list[str]) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(command, capture_output=True, text=True, errors="replace")
+
+
+def _build(cc: list[str]) -> Path:
+    version = _run([*cc, "--version"]).stdout
+    key = "\0".join([*(p.read_text() for p in SOURCES), *cc, version, *CFLAGS, platform.machine()])
     digest = hashlib.sha256(key.encode()).hexdigest()[:16]
-    target = cache_dir() / f"libfcnn_blocks-{digest}.so"
+    folder = cache_dir()
+    target = folder / f"libfcnn_blocks-{digest}.so"
     if target.exists():
         return target
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=target.name, suffix=".tmp")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=target.name, suffix=".tmp")
+    except OSError as exc:
+        raise OSError(f"cannot write the kernel cache {folder} ({exc.strerror}); set TOOLCHAIN_CACHE_DIR to a "
+                      "writable folder") from None
     os.close(fd)
     try:
-        done = subprocess.run([cc, *CFLAGS, "-o", tmp, str(SOURCE), "-lm"], capture_output=True, text=True)
+        done = _run([*cc, *CFLAGS, "-o", tmp, str(SOURCE), "-lm"])
         if done.returncode != 0:
-            raise OSError(f"{cc} failed on {SOURCE.name}: {done.stderr.strip()[:500]}")
+            raise OSError(f"{' '.join(cc)} failed on {SOURCE.name}: {done.stderr.strip()[:500]}")
         os.replace(tmp, target)
     finally:
         if os.path.exists(tmp):
@@ -98,7 +113,7 @@ def _bind(lib: ctypes.CDLL, path: Path) -> NativeKernels:
 
 @cache
 def load() -> NativeStatus:
-    """The native kernels, built if needed; None (with the reason) where they cannot be."""
+    """The native kernels, built if needed; without them (and with the reason) where they cannot be."""
     if os.environ.get("TOOLCHAIN_NATIVE_KERNELS", "1") == "0":
         return NativeStatus(None, "native kernels off (TOOLCHAIN_NATIVE_KERNELS=0)")
     cc = _compiler()
@@ -106,6 +121,6 @@ def load() -> NativeStatus:
         return NativeStatus(None, "no C compiler (cc, gcc or clang) on PATH: install one for the fast CPU trainer")
     try:
         path = _build(cc)
-        return NativeStatus(_bind(ctypes.CDLL(str(path)), path), f"native kernels ({cc}, {path.name})")
-    except OSError as exc:
+        return NativeStatus(_bind(ctypes.CDLL(str(path)), path), f"native kernels ({' '.join(cc)}, {path.name})")
+    except (OSError, RuntimeError) as exc:  # RuntimeError: Path.home() without a home folder
         return NativeStatus(None, f"native kernels unavailable: {exc}")

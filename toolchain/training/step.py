@@ -216,8 +216,8 @@ def train_step(layout: ParamLayout, blocks: Blocks, params: Params, grads: Param
     h = x.transpose(1, 2)  # [k, 14, B]
     for i in range(layout.n_layers):
         z = torch.bmm(params.weights[i], h)
-        out, kept = blocks.forward(i, z, rows, params, keys, run_mean[i], run_var[i])
-        saved.append((h, kept))
+        out, block_saved = blocks.forward(i, z, rows, params, keys, run_mean[i], run_var[i])
+        saved.append((h, block_saved))
         h = out
     pred = torch.baddbmm(params.head_b, params.head_w, h).view(k, batch)
     err = pred - y
@@ -230,8 +230,8 @@ def train_step(layout: ParamLayout, blocks: Blocks, params: Params, grads: Param
     grads.head_b.copy_(g_pred.sum(dim=2, keepdim=True))
     g_h = params.head_w.transpose(1, 2) * g_pred  # [k, width, 1] x [k, 1, B]: an outer product per model
     for i in reversed(range(layout.n_layers)):
-        h_in, kept = saved[i]
-        g_z = blocks.backward(i, g_h, kept, rows, params, grads)
+        h_in, block_saved = saved[i]
+        g_z = blocks.backward(i, g_h, block_saved, rows, params, grads)
         grads.weights[i].copy_(torch.bmm(g_z, h_in.transpose(1, 2)))
         if i > 0:
             g_h = torch.bmm(params.weights[i].transpose(1, 2), g_z)

@@ -52,8 +52,8 @@ class TrainConfig:
         for name in ("epochs", "patience"):
             if int(getattr(self, name)) < 1:
                 raise ToolchainError(f"training config: {name} must be >= 1, got {getattr(self, name)}")
-        if int(self.batch_size) < 2:
-            raise ToolchainError(f"training config: batch_size must be >= 2 (BatchNorm), got {self.batch_size}")
+        if int(self.batch_size) < 3:  # BatchNorm needs 2 rows, and a lone last row joins a batch (batch_sizes)
+            raise ToolchainError(f"training config: batch_size must be >= 3, got {self.batch_size}")
         if not self.lr > 0:
             raise ToolchainError(f"training config: lr must be > 0, got {self.lr}")
         self.betas = (float(self.betas[0]), float(self.betas[1]))

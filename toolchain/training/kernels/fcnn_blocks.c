@@ -11,8 +11,8 @@
  * kept when mix(mix(u ^ lo(K)) ^ hi(K)) >= threshold, so no mask is ever stored or read.
  *
  * Every sum is taken over LANES fixed partial sums combined in a fixed order, and the library is
- * built without FMA contraction: results do not depend on the vector width the compiler picks,
- * so machines of one architecture agree bit for bit.
+ * built without FMA contraction: these kernels' results do not depend on the vector width the
+ * compiler picks (the matmuls beside them are MKL's, which may differ between CPU types).
  */
 #include <math.h>
 #include <stdint.h>
@@ -35,9 +35,15 @@ static inline uint32_t mix32(uint32_t x)
     return x;
 }
 
+static inline uint32_t unit_bits(uint32_t unit, uint32_t key_lo, uint32_t key_hi)
+{
+    return mix32(mix32(unit ^ key_lo) ^ key_hi);
+}
+
+/* The bits of one unit, as the forward kernels compute them inline (for tests against dropout.py). */
 uint32_t fcnn_dropout_bits(uint64_t key, uint32_t unit)
 {
-    return mix32(mix32(unit ^ (uint32_t)key) ^ (uint32_t)(key >> 32));
+    return unit_bits(unit, (uint32_t)key, (uint32_t)(key >> 32));
 }
 
 #define REAL float

@@ -54,7 +54,7 @@ void NAME(fcnn_block_forward)(int k, int F, int B, int layer, const REAL *restri
             const REAL scale = gamma[m * pstride + f] * invstd, shift = beta[m * pstride + f];
             int j;
             for (j = 0; j < n; j++) {
-                const uint32_t bits = mix32(mix32((unit0 + (uint32_t)j) ^ key_lo) ^ key_hi);
+                const uint32_t bits = unit_bits(unit0 + (uint32_t)j, key_lo, key_hi);
                 const REAL y = (zr[j] - mean) * scale + shift;
                 const REAL kept = bits >= threshold ? keep_scale : (REAL)0;
                 o[j] = (y > 0 ? y : (REAL)0) * kept;
