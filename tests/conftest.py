@@ -2,6 +2,7 @@
 
 - `shared_data`: the real sample trials (../shared/data/gtech2023-sample, or $TOOLCHAIN_SHARED_DATA/
   gtech2023-sample), skipped with the reason when absent.
+- `paper_table1`: the paper's Table 1 as printed (../shared/data/paper/table1.csv), skipped when absent.
 - `quick_twin`: root of a quick synthetic twin, generated once per session under pytest's temp folder.
 - `quick_dataset`: that twin loaded with `load_dataset`.
 - `quick_build`: `toolchain build-model --quick` on that twin, run once per session; tests read it and
@@ -27,6 +28,14 @@ def shared_data() -> Path:
     if not sample.is_dir():
         pytest.skip(f"real sample files not found at {sample} (set TOOLCHAIN_SHARED_DATA to the shared/data folder)")
     return sample
+
+
+@pytest.fixture(scope="session")
+def paper_table1() -> Path:
+    path = shared_data_root() / "paper" / "table1.csv"
+    if not path.is_file():
+        pytest.skip(f"the paper's Table 1 not found at {path} (set TOOLCHAIN_SHARED_DATA to the shared/data folder)")
+    return path
 
 
 @pytest.fixture(scope="session")

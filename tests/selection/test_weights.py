@@ -5,6 +5,7 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
+from toolchain.selection.printed import r_interval
 from toolchain.selection.weights import pick_tasks, r_score, task_weights, top_table
 
 
@@ -92,19 +93,9 @@ def test_top_table_keeps_top_n_per_cluster(study_tasks_of):
     assert list(top.columns) == ["cluster", "rank", "task", "A", "B", "C", "S", "N", "A/B", "A/C", "S/N", "w", "R"]
 
 
-def interval_of_printed(a_over_b: float, a_over_c: float, s_over_n: float, w: float) -> tuple[float, float]:
-    """The range of (A/B)(A/C)(S/N)w over all factors that round (3 decimals) to the printed ones; the
-    factors are positive, so the product is monotone and the range is the product of the bounds."""
-    half = 0.0005
-    lo, hi = w, w
-    for printed in (a_over_b, a_over_c, s_over_n):
-        lo, hi = lo * max(printed - half, 0.0), hi * (printed + half)
-    return lo, hi
-
-
 # Rows printed the way the paper's Table 1 prints them (factors to 3 decimals, N = 11), from counts
-# chosen here: the paper's own printed rows were not readable from this workspace. Its rows go through
-# the same check as (A/B, A/C, S/11, w) once transcribed.
+# chosen here, so that the check also runs on counts it knows; the paper's own 24 printed rows go
+# through the same interval check in test_table1.py.
 PRINTED_FROM_COUNTS = [
     (7, 19, 11, 7, 11, 1.0), (3, 13, 11, 3, 11, 0.9), (10, 27, 12, 9, 11, 0.8), (1, 31, 11, 1, 11, 0.9),
     (11, 40, 22, 10, 11, 1.0), (2, 9, 24, 2, 11, 0.8),
@@ -115,7 +106,7 @@ PRINTED_FROM_COUNTS = [
 def test_eq1_lands_in_the_interval_its_rounded_factors_allow(counts):
     a, b, c, s, n, w = counts
     printed = [round(x, 3) for x in (a / b, a / c, s / n)]
-    lo, hi = interval_of_printed(*printed, w)
+    lo, hi = r_interval(*printed, w)
     assert lo <= r_score(*printed, w) <= hi
     assert lo <= r_score(a / b, a / c, s / n, w) <= hi
     # the interval is tight enough to catch a formula that drops a factor below 1

@@ -1,4 +1,7 @@
 """`toolchain select-tasks --data DIR --out OUT [--config FILE]`: the optimized task set.
+`toolchain select-tasks --check-table TABLE.csv [--published TASKS]`: a printed task-weight table
+(e.g. the paper's Table 1) against Eq. 1 and against a published selection; exit 1 when a printed R
+does not follow from its printed factors.
 
 Reads the dataset at DIR, runs `toolchain.selection.select_tasks` with the `[selection]` table of FILE
 over the defaults, and writes OUT/selection/ (task_selection.json, table1.csv, figures, manifest.json)
@@ -24,9 +27,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "and moment, PCA, k-means with K by silhouette, Eq. 1 task weights. "
                     "Writes OUT/selection/.",
     )
-    parser.add_argument("--data", type=Path, required=True, help="dataset root (ProcessedData layout)")
-    parser.add_argument("--out", type=Path, required=True, help="artifacts folder; writes OUT/selection/")
+    parser.add_argument("--data", type=Path, default=None, help="dataset root (ProcessedData layout)")
+    parser.add_argument("--out", type=Path, default=None, help="artifacts folder; writes OUT/selection/")
     parser.add_argument("--config", type=Path, default=None, help="TOML file with a [selection] table")
+    parser.add_argument("--check-table", type=Path, default=None, metavar="TABLE.csv",
+                        help="instead of selecting: check a printed table (columns cluster, task, a_over_b, "
+                             "a_over_c, s_over_n or s_over_11, w, r) against Eq. 1 and the top-R-per-cluster rule")
+    parser.add_argument("--published", default=None, metavar="TASKS",
+                        help="with --check-table: the published selection, comma-separated (e.g. 'normal walk,"
+                             "stairs up,...'): report each cluster where the rule picks a task it does not have")
     parser.set_defaults(func=run)
 
 
@@ -34,9 +43,16 @@ def run(args: argparse.Namespace) -> int:
     from toolchain.artifacts import staged_output, write_manifest
     from toolchain.config import load_section, to_dict
     from toolchain.data import load_dataset
+    from toolchain.errors import ToolchainError
     from toolchain.layout import ArtifactLayout
     from toolchain.selection import SelectionConfig, select_tasks
 
+    if args.check_table is not None:
+        return check_table(args.check_table, args.published)
+    if args.published is not None:
+        raise ToolchainError("--published goes with --check-table")
+    if args.data is None or args.out is None:
+        raise ToolchainError("select-tasks needs --data DIR and --out OUT (or --check-table TABLE.csv)")
     config = load_section(SelectionConfig, args.config, "selection")
     print(f"select-tasks: reading {args.data}", file=sys.stderr)
     dataset = load_dataset(args.data)
@@ -53,6 +69,26 @@ def run(args: argparse.Namespace) -> int:
     print(format_summary(result))
     print(f"wrote {final}")
     return 0
+
+
+def check_table(path: Path, published: str | None) -> int:
+    """Print the Eq. 1 check of every printed row, the rule's pick and its disagreements with `published`."""
+    from toolchain.selection.printed import check_printed_table, read_printed_table
+
+    tasks = [t for t in published.split(",") if t.strip()] if published is not None else None
+    check = check_printed_table(read_printed_table(path), tasks)
+    print(f"{path}: {len(check.rows)} rows; Eq. 1 R = (A/B)(A/C)(S/N)w within the rounding of the printed factors: "
+          f"{len(check.rows) - len(check.inconsistent)} of {len(check.rows)}")
+    for row in check.inconsistent:
+        print(f"  row cluster {row.cluster} {row.task}: printed R {row.r:.5f} outside [{row.low:.5f}, {row.high:.5f}]")
+    print(f"top R per cluster (a task taken by an earlier cluster passed over): {', '.join(check.picked)}")
+    if check.published is not None:
+        if check.disagreements:
+            for d in check.disagreements:
+                print(f"  {d.describe()}")
+        else:
+            print("  the published selection agrees in every cluster")
+    return 1 if check.inconsistent else 0
 
 
 def format_summary(result: SelectionResult) -> str:
