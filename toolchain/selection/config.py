@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from toolchain.data.schema import SIDES
+from toolchain.data.subjects import check_share
 from toolchain.errors import ToolchainError
 from toolchain.interface import INPUT_COLUMNS, TARGET_COLUMN
 
@@ -31,6 +32,9 @@ class SelectionConfig:
     min_task_coverage  a subject whose valid rows cover less than this fraction of the study tasks
                      found in the data is left out of M entirely (the paper drops one subject with
                      too few cyclic trials, so N = 11)
+    min_cyclic_trial_share  the paper's subject rule (`toolchain.data.subjects`): a subject with fewer
+                     cyclic-task trials than this share of the median subject's leaves the analysis
+                     (M, N, and the study's folds); 0 keeps every subject
     scaling          "standard": z-score every column of M (scikit-learn StandardScaler);
                      "signal": divide each signal's block by that signal's overall standard
                      deviation, keeping the shape within a signal; "none": raw SI units
@@ -49,6 +53,7 @@ class SelectionConfig:
     row_unit: str = "task"
     min_cycles: int = 3
     min_task_coverage: float = 0.5
+    min_cyclic_trial_share: float = 0.5
     scaling: str = "standard"
     variance_threshold: float = 0.70
     k_min: int = 2
@@ -77,6 +82,7 @@ class SelectionConfig:
             raise ToolchainError(f"{where}: n_points must be an integer >= 2, got {self.n_points!r}")
         if not isinstance(self.min_cycles, int) or self.min_cycles < 1:
             raise ToolchainError(f"{where}: min_cycles must be an integer >= 1, got {self.min_cycles!r}")
+        check_share(self.min_cyclic_trial_share, where)
         if not 0.0 <= self.min_task_coverage <= 1.0:
             raise ToolchainError(f"{where}: min_task_coverage must lie in [0, 1], got {self.min_task_coverage}")
         if not 0.0 < self.variance_threshold <= 1.0:

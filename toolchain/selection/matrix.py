@@ -33,7 +33,7 @@ class FeatureMatrix:
     rows: pd.DataFrame
     feature_names: list[str]
     excluded_rows: pd.DataFrame  # subject, task, (trial,) n_cycles, reason
-    excluded_subjects: list[dict[str, object]]  # subject, tasks_covered, tasks_needed, reason
+    excluded_subjects: list[dict[str, object]]  # subject, reason and the counts of its rule (see select.py)
 
     @property
     def subjects(self) -> list[str]:

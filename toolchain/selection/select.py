@@ -17,6 +17,7 @@ import numpy as np
 import pandas as pd
 
 from toolchain.config import to_dict
+from toolchain.data.subjects import too_few_cyclic_trials
 from toolchain.errors import ToolchainError
 from toolchain.layout import TABLE1_CSV, TASK_SELECTION_JSON
 from toolchain.selection.catalog import StudyTasks, study_tasks
@@ -144,7 +145,15 @@ def select_tasks(dataset: Any, config: SelectionConfig | None = None) -> Selecti
                 f"select_tasks needs a dataset with a .{attr} table; load one with toolchain.data.load_dataset"
             )
     tasks = study_tasks(getattr(dataset, "catalog", None))
-    matrix = build_matrix(dataset.samples, dataset.cycles, tasks, config)
+    cyclic = [t for t in tasks.names if tasks.cyclic[t]]
+    dropped = too_few_cyclic_trials(dataset.samples, cyclic, config.min_cyclic_trial_share)
+    names = [d.subject for d in dropped]
+    samples, cycles = dataset.samples, dataset.cycles
+    if names:
+        samples = samples[~samples["subject"].astype(str).isin(names).to_numpy()]
+        cycles = cycles[~cycles["subject"].astype(str).isin(names).to_numpy()]
+    matrix = build_matrix(samples, cycles, tasks, config)
+    matrix.excluded_subjects[:0] = [{**d.to_dict(), "rule": "min_cyclic_trial_share"} for d in dropped]
     clustering = cluster(matrix.values, config)
     assignments = matrix.rows[["subject", "task"]].assign(cluster=clustering.labels)
     weights = task_weights(assignments, tasks)

@@ -28,6 +28,7 @@ import numpy as np
 import pandas as pd
 
 from toolchain.config import from_mapping, to_dict
+from toolchain.data.subjects import DroppedSubject, check_share, too_few_cyclic_trials
 from toolchain.errors import ToolchainError
 from toolchain.interface import INPUT_COLUMNS, TARGET_COLUMN
 from toolchain.training import stats
@@ -56,6 +57,7 @@ class StudyConfig:
                                     # are capped in proportion, max_train_rows * val / (1 - val)); 0 = no cap
     seed: int = 0
     models_per_task: int = 0        # models per batched training (a Ray task); 0 = all in one (see engines.py)
+    min_cyclic_trial_share: float = 0.5  # the paper's subject rule (toolchain.data.subjects); 0 = every subject
     alpha: float = 0.05             # significance level of the ANOVA and the corrected pairwise tests
 
     def __post_init__(self) -> None:
@@ -66,6 +68,7 @@ class StudyConfig:
                                  f"{self.folds}, {self.max_train_rows} and {self.models_per_task}")
         if not 0 < self.alpha < 1:
             raise ToolchainError(f"study config: alpha must be in (0, 1), got {self.alpha}")
+        check_share(self.min_cyclic_trial_share, "study config")
 
     def quick(self) -> StudyConfig:
         """A smoke-run version: few epochs, short patience, capped training rows."""
@@ -84,6 +87,7 @@ class StudyPlan:
     subjects: list[str]                 # left-out subject of each fold, in fold order
     test_idx: list[np.ndarray]          # per fold: rows of the left-out subject (all study tasks)
     jobs: list[ModelJob]                # fold-major: jobs[f * len(CONDITIONS) + c]
+    dropped_subjects: list[DroppedSubject] = field(default_factory=list)  # out of the analysis as a whole
 
     def job(self, fold: int, condition: str) -> ModelJob:
         return self.jobs[fold * len(CONDITIONS) + CONDITIONS.index(condition)]
@@ -105,6 +109,9 @@ def plan_study(dataset: Any, optimized_tasks: list[str], config: StudyConfig) ->
     """The rows of every model's training, validation and test data (no training)."""
     tasks = condition_tasks(dataset, list(optimized_tasks))
     samples = dataset.samples
+    dropped = too_few_cyclic_trials(samples, tasks["cyclic"], config.min_cyclic_trial_share)
+    if dropped:
+        samples = samples[~samples["subject"].astype(str).isin([d.subject for d in dropped]).to_numpy()]
     pool = samples[samples["task"].astype(str).isin(tasks["all"]).to_numpy()].reset_index(drop=True)
     subject = pool["subject"].astype(str).to_numpy()
     task = pool["task"].astype(str).to_numpy()
@@ -132,7 +139,8 @@ def plan_study(dataset: Any, optimized_tasks: list[str], config: StudyConfig) ->
                 train = _subsample(train, config.max_train_rows, rng)
                 val = _subsample(val, _val_cap(config), rng)
             jobs.append(ModelJob(train, val, seed=seed, name=f"{left_out}/{condition}"))
-    return StudyPlan(pool=pool, condition_tasks=tasks, subjects=subjects[:n_folds], test_idx=test_idx, jobs=jobs)
+    return StudyPlan(pool=pool, condition_tasks=tasks, subjects=subjects[:n_folds], test_idx=test_idx, jobs=jobs,
+                     dropped_subjects=dropped)
 
 
 @dataclass
@@ -177,6 +185,7 @@ class StudyResult:
             }
         return {
             "subjects": self.plan.subjects,
+            "dropped_subjects": [d.to_dict() for d in self.plan.dropped_subjects],
             "conditions": conditions,
             "rmse_reduction_vs_cyclic": self.statistics["rmse_reduction_vs_cyclic"],
             "statistics": {"rmse": self.statistics["rmse"], "r2": self.statistics["r2"]},
@@ -230,6 +239,8 @@ def run_study(dataset: Any, optimized_tasks: list[str], config: StudyConfig | No
     config = config or StudyConfig()
     plan = plan_study(dataset, optimized_tasks, config)
     if progress:
+        for d in plan.dropped_subjects:
+            progress(f"subject {d.subject} dropped from the analysis: {d.reason}")
         progress(f"{len(plan.subjects)} folds x {len(CONDITIONS)} conditions = {len(plan.jobs)} models; "
                  f"training rows per model {min(len(j.train_idx) for j in plan.jobs):,}.."
                  f"{max(len(j.train_idx) for j in plan.jobs):,}")

@@ -24,7 +24,10 @@ def summary_markdown(doc: dict[str, Any], figures: list[str]) -> str:
     lines = [
         "# Leave-one-subject-out study", "",
         f"{len(doc['subjects'])} folds (left-out subjects: {', '.join(doc['subjects'])}). "
-        f"Split: {doc['split']}. Test: every study task of the left-out subject.", "",
+        f"Split: {doc['split']}. Test: every study task of the left-out subject."
+        + "".join(f" Dropped from the analysis: {d['subject']} ({d['reason']})."
+                  for d in doc.get("dropped_subjects", [])),
+        "",
         "| condition | tasks | RMSE [Nm/kg] | R² | RMSE reduction vs cyclic [%] | paper RMSE / R² |",
         "|---|---:|---:|---:|---:|---:|",
     ]
