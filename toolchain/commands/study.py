@@ -1,5 +1,5 @@
 """`toolchain study [--data DIR] --out OUT [--quick] [--folds N] [--config FILE] [--selection FILE]
-[--engine local|ray [--address ADDR]] [--models-per-task N] [--device cpu|cuda|mps]`.
+[--engine local|ray [--address ADDR]] [--models-per-task N] [--device cpu|cuda|mps] [--baseline random:N[:mix]]`.
 
 The leave-one-subject-out study of `toolchain.training.run_study` over all / optimized / cyclic tasks.
 The optimized task set comes from --selection (a task_selection.json), else OUT/selection/
@@ -50,6 +50,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--device", choices=("cpu", "cuda", "mps"), default="cpu",
                         help="where each batched training runs (cuda/mps: when torch sees one; on Ray, each "
                              "task asks the cluster for a GPU with cuda); default: the CPU, with native kernels")
+    parser.add_argument("--baseline", action="append", default=None, metavar="SPEC",
+                        help="random:N: N seeded random task sets of the optimized set's size, trained and tested "
+                             "like the conditions, and where the optimized set falls among them (random:N:mix "
+                             "keeps its cyclic / non-cyclic mix)")
     parser.set_defaults(func=run)
 
 
@@ -113,6 +117,8 @@ def run(args: argparse.Namespace) -> int:
         config = config.quick()
     if args.models_per_task is not None:
         config = dataclasses.replace(config, models_per_task=args.models_per_task)
+    if args.baseline:
+        config = dataclasses.replace(config, baselines=tuple(args.baseline))
     engine = Engine(args.engine, address=args.address, device=args.device)
     if engine.name == "local":  # with the study's own training config (e.g. float64 on MPS), before loading data
         from toolchain.training.batched import training_device

@@ -17,7 +17,7 @@ import numpy as np
 from toolchain.plotting import plt, save_png
 from toolchain.training.conditions import CONDITIONS
 
-FIG4, FIG5 = "fig4_rmse_r2.png", "fig5_estimates.png"
+FIG4, FIG5, FIG_RANDOM = "fig4_rmse_r2.png", "fig5_estimates.png", "random_baseline.png"
 FIG5_WINDOW_S = 4.0
 _COLOURS = {"all": "tab:blue", "optimized": "tab:orange", "cyclic": "tab:green"}
 
@@ -100,4 +100,25 @@ def write_figures(result: Any, folder: Path) -> list[Path]:
     paths = [folder / FIG4, folder / FIG5]
     fig4(result, paths[0])
     fig5(result, paths[1])
+    if "random" in result.baselines:
+        paths.append(folder / FIG_RANDOM)
+        random_baseline_figure(result, paths[-1])
     return paths
+
+
+def random_baseline_figure(result: Any, path: Path) -> None:
+    """Histogram of the random task sets' mean RMSE, with the three conditions marked."""
+    block = result.baselines["random"]
+    values = [s["rmse"] for s in block["sets"]]
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    ax.hist(values, bins=max(5, min(20, len(values) // 2)), color="0.7", edgecolor="0.4",
+            label=f"{len(values)} random sets of {len(block['sets'][0]['tasks'])} tasks")
+    for condition in ("all", "optimized", "cyclic"):
+        ax.axvline(float(np.mean(result.per_fold(condition, "rmse"))), color=_COLOURS[condition], lw=2,
+                   label=condition)
+    ax.set_xlabel("LOSO RMSE, mean over folds [Nm/kg]")
+    ax.set_ylabel("random task sets")
+    ax.set_title(f"optimized better than {block['rmse_better_than']:.0%} of random sets "
+                 f"(p = {block['rmse_p_value']:.3f})", fontsize=10)
+    ax.legend(fontsize=8)
+    save_png(fig, path, dpi=120)

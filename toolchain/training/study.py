@@ -32,6 +32,7 @@ from toolchain.data.subjects import DroppedSubject, check_share, too_few_cyclic_
 from toolchain.errors import ToolchainError
 from toolchain.interface import INPUT_COLUMNS, TARGET_COLUMN
 from toolchain.training import stats
+from toolchain.training.baselines import RANDOM_PREFIX, parse_baselines, random_summary, random_task_sets
 from toolchain.training.batched import ModelJob
 from toolchain.training.conditions import CONDITIONS, condition_tasks
 from toolchain.training.engines import Engine, train_models
@@ -58,6 +59,7 @@ class StudyConfig:
     seed: int = 0
     models_per_task: int = 0        # models per batched training (a Ray task); 0 = all in one (see engines.py)
     min_cyclic_trial_share: float = 0.5  # the paper's subject rule (toolchain.data.subjects); 0 = every subject
+    baselines: tuple[str, ...] = ()  # "random:N" / "random:N:mix" (see baselines.py)
     alpha: float = 0.05             # significance level of the ANOVA and the corrected pairwise tests
 
     def __post_init__(self) -> None:
@@ -69,6 +71,8 @@ class StudyConfig:
         if not 0 < self.alpha < 1:
             raise ToolchainError(f"study config: alpha must be in (0, 1), got {self.alpha}")
         check_share(self.min_cyclic_trial_share, "study config")
+        self.baselines = tuple(str(b) for b in self.baselines)
+        parse_baselines(self.baselines)
 
     def quick(self) -> StudyConfig:
         """A smoke-run version: few epochs, short patience, capped training rows."""
@@ -86,11 +90,12 @@ class StudyPlan:
     condition_tasks: dict[str, list[str]]
     subjects: list[str]                 # left-out subject of each fold, in fold order
     test_idx: list[np.ndarray]          # per fold: rows of the left-out subject (all study tasks)
-    jobs: list[ModelJob]                # fold-major: jobs[f * len(CONDITIONS) + c]
+    jobs: list[ModelJob]                # fold-major: jobs[f * len(conditions) + c]
     dropped_subjects: list[DroppedSubject] = field(default_factory=list)  # out of the analysis as a whole
+    conditions: tuple[str, ...] = CONDITIONS  # the three, then any baseline task sets (random_01, ...)
 
     def job(self, fold: int, condition: str) -> ModelJob:
-        return self.jobs[fold * len(CONDITIONS) + CONDITIONS.index(condition)]
+        return self.jobs[fold * len(self.conditions) + self.conditions.index(condition)]
 
     def xy(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         rows = self.pool.iloc[idx]
@@ -108,6 +113,11 @@ def _val_cap(config: StudyConfig) -> int:
 def plan_study(dataset: Any, optimized_tasks: list[str], config: StudyConfig) -> StudyPlan:
     """The rows of every model's training, validation and test data (no training)."""
     tasks = condition_tasks(dataset, list(optimized_tasks))
+    baseline = parse_baselines(config.baselines)
+    if baseline is not None:
+        sets = random_task_sets(tasks["all"], tasks["cyclic"], tasks["optimized"], baseline, config.seed)
+        tasks.update({f"{RANDOM_PREFIX}{i + 1:02d}": s for i, s in enumerate(sets)})
+    conditions = tuple(tasks)
     samples = dataset.samples
     dropped = too_few_cyclic_trials(samples, tasks["cyclic"], config.min_cyclic_trial_share)
     if dropped:
@@ -127,7 +137,7 @@ def plan_study(dataset: Any, optimized_tasks: list[str], config: StudyConfig) ->
     for fold, left_out in enumerate(subjects[:n_folds]):
         test_idx.append(np.flatnonzero(subject == left_out))
         seed = int(np.random.SeedSequence([config.seed, fold]).generate_state(1)[0])
-        for condition in CONDITIONS:
+        for condition in conditions:
             rows = np.flatnonzero((subject != left_out) & in_condition[condition])
             if len(rows) == 0:
                 raise ToolchainError(f"fold {left_out}, condition {condition}: no training samples of "
@@ -140,7 +150,7 @@ def plan_study(dataset: Any, optimized_tasks: list[str], config: StudyConfig) ->
                 val = _subsample(val, _val_cap(config), rng)
             jobs.append(ModelJob(train, val, seed=seed, name=f"{left_out}/{condition}"))
     return StudyPlan(pool=pool, condition_tasks=tasks, subjects=subjects[:n_folds], test_idx=test_idx, jobs=jobs,
-                     dropped_subjects=dropped)
+                     dropped_subjects=dropped, conditions=conditions)
 
 
 @dataclass
@@ -152,6 +162,7 @@ class StudyResult:
     training: list[dict[str, Any]]          # per model: name, rows, best epoch, epochs run, stopped early
     statistics: dict[str, Any] = field(default_factory=dict)
     fingerprint: str | None = None
+    baselines: dict[str, Any] = field(default_factory=dict)  # "random": baselines.random_summary
 
     def per_fold(self, condition: str, metric: str) -> list[float]:
         """`metric` ("rmse" or "r2") over all study tasks of each fold, in fold order."""
@@ -193,6 +204,7 @@ class StudyResult:
             "split": (f"80/20 by {self.config.block_s:g} s time blocks within each trial (both sides together), "
                       "stratified by task; validation for early stopping only"),
             "training": self.training,
+            "baselines": self.baselines,
             "config": to_dict(self.config),
             "data_fingerprint": self.fingerprint,
         }
@@ -220,8 +232,8 @@ def evaluate(plan: StudyPlan, models: list[TrainedModel]) -> tuple[pd.DataFrame,
     for fold, subject in enumerate(plan.subjects):
         x, y = plan.xy(plan.test_idx[fold])
         tasks = pool_tasks[plan.test_idx[fold]]
-        for c, condition in enumerate(CONDITIONS):
-            pred = models[fold * len(CONDITIONS) + c].predict(x)
+        for c, condition in enumerate(plan.conditions):
+            pred = models[fold * len(plan.conditions) + c].predict(x)
             estimates[(condition, subject)] = pred
             records.append({"condition": condition, "subject": subject, "task": "", "n": len(y),
                             "rmse": stats.rmse(y, pred), "r2": stats.r2(y, pred)})
@@ -241,7 +253,7 @@ def run_study(dataset: Any, optimized_tasks: list[str], config: StudyConfig | No
     if progress:
         for d in plan.dropped_subjects:
             progress(f"subject {d.subject} dropped from the analysis: {d.reason}")
-        progress(f"{len(plan.subjects)} folds x {len(CONDITIONS)} conditions = {len(plan.jobs)} models; "
+        progress(f"{len(plan.subjects)} folds x {len(plan.conditions)} task sets = {len(plan.jobs)} models; "
                  f"training rows per model {min(len(j.train_idx) for j in plan.jobs):,}.."
                  f"{max(len(j.train_idx) for j in plan.jobs):,}")
     pool_x = plan.pool[list(INPUT_COLUMNS)].to_numpy(np.float64)
@@ -260,6 +272,13 @@ def run_study(dataset: Any, optimized_tasks: list[str], config: StudyConfig | No
         "r2": stats.compare_conditions({c: result.per_fold(c, "r2") for c in CONDITIONS}, config.alpha),
         "rmse_reduction_vs_cyclic": stats.reduction_vs(per_fold_rmse, REFERENCE_CONDITION),
     }
+    randoms = [c for c in plan.conditions if c.startswith(RANDOM_PREFIX)]
+    baseline = parse_baselines(config.baselines)
+    if randoms and baseline is not None:
+        keep = (*CONDITIONS, *randoms)
+        result.baselines["random"] = random_summary(
+            randoms, [plan.condition_tasks[c] for c in randoms], {c: result.per_fold(c, "rmse") for c in keep},
+            {c: result.per_fold(c, "r2") for c in keep}, baseline)
     if progress:
         for c in CONDITIONS:
             r, q = stats.mean_sd(per_fold_rmse[c]), stats.mean_sd(result.per_fold(c, "r2"))

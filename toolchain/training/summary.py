@@ -52,8 +52,24 @@ def summary_markdown(doc: dict[str, Any], figures: list[str]) -> str:
               "| task | all | optimized | cyclic |", "|---|---:|---:|---:|"]
     for task in conds["all"]["tasks"]:
         lines.append(f"| {task} | " + " | ".join(_ms(conds[c]["per_task"][task]["rmse"]) for c in conds) + " |")
+    lines += _random_baseline(doc.get("baselines", {}).get("random"))
     epochs = [m["epochs_run"] for m in doc["training"]]
     lines += ["", f"Training: {len(epochs)} models in one batched network, epochs run {min(epochs)}..{max(epochs)} "
               f"(max {doc['config']['train']['epochs']}, patience {doc['config']['train']['patience']}).", ""]
     lines += [f"![{f}]({f})" for f in figures]
     return "\n".join(lines) + "\n"
+
+
+def _random_baseline(block: dict[str, Any] | None) -> list[str]:
+    if block is None:
+        return []
+    mix = ", the optimized set's cyclic / non-cyclic mix" if block["same_mix"] else ""
+    rmse = sorted(s["rmse"] for s in block["sets"])
+    return ["", "## Baseline: random task sets", "",
+            f"{block['n_sets']} seeded random sets of {len(block['sets'][0]['tasks'])} tasks{mix}, each trained and "
+            f"tested like the conditions (RMSE over folds: {rmse[0]:.3f} .. {rmse[-1]:.3f}, median "
+            f"{rmse[len(rmse) // 2]:.3f} Nm/kg).",
+            f"- optimized RMSE {block['optimized']['rmse']:.3f}: better than {block['rmse_better_than']:.0%} of the "
+            f"random sets, one-sided permutation p = {block['rmse_p_value']:.3f}",
+            f"- optimized R² {block['optimized']['r2']:.3f}: better than {block['r2_better_than']:.0%}, "
+            f"p = {block['r2_p_value']:.3f}"]
