@@ -54,7 +54,9 @@ def summary_markdown(doc: dict[str, Any], figures: list[str]) -> str:
         lines.append(f"| {task} | " + " | ".join(_ms(conds[c]["per_task"][task]["rmse"]) for c in conds) + " |")
     lines += _random_baseline(doc.get("baselines", {}).get("random"))
     epochs = [m["epochs_run"] for m in doc["training"]]
-    lines += ["", f"Training: {len(epochs)} models in one batched network, epochs run {min(epochs)}..{max(epochs)} "
+    per_task = doc["config"].get("models_per_task", 0)
+    how = f"in batched groups of {per_task}" if per_task and per_task < len(epochs) else "in one batched network"
+    lines += ["", f"Training: {len(epochs)} models {how}, epochs run {min(epochs)}..{max(epochs)} "
               f"(max {doc['config']['train']['epochs']}, patience {doc['config']['train']['patience']}).", ""]
     lines += [f"![{f}]({f})" for f in figures]
     return "\n".join(lines) + "\n"
