@@ -10,7 +10,13 @@ import pytest
 from toolchain import cli
 from toolchain.errors import ToolchainError
 from toolchain.training import StudyConfig, run_study
-from toolchain.training.baselines import RandomBaseline, parse_baselines, placement, random_task_sets
+from toolchain.training.baselines import (
+    RandomBaseline,
+    parse_baselines,
+    placement,
+    random_task_sets,
+    transfer_summary,
+)
 from toolchain.training.study import plan_study
 
 STUDY = ["normal_walk", "incline_walk", "stairs_up", "stairs_down", "lunges", "jump", "squats", "cutting"]
@@ -92,3 +98,34 @@ def test_study_verb_takes_the_baseline(quick_twin, tmp_path, capsys) -> None:
     assert cli.main(["study", "--data", str(quick_twin), "--out", str(tmp_path / "x"), "--quick",
                      "--baseline", "curve"]) == 2
     assert "curve baseline is not available" in capsys.readouterr().err
+
+
+def test_transfer_summary_orders_by_cluster_and_averages() -> None:
+    rmse = {(a, b): 1.0 + (a != b) * (0.5 if {a, b} <= {"x", "z"} else 2.0) for a in "xyz" for b in "xyz"}
+    block = transfer_summary(["x", "y", "z"], rmse, {"x": 2, "y": 1, "z": 2})
+    assert block["tasks"] == ["y", "x", "z"] and block["clusters"] == [1, 2, 2]
+    assert block["diagonal"] == [1.0, 1.0, 1.0]
+    assert block["within_cluster_mean"] == pytest.approx(1.5)  # x <-> z only
+    assert block["between_cluster_mean"] == pytest.approx(3.0)
+    assert transfer_summary(["x", "y"], rmse, None)["tasks"] == ["x", "y"]
+
+
+def test_transfer_baseline_diagonal_is_the_within_task_loso_result(quick_dataset, tmp_path) -> None:
+    config = StudyConfig(folds=2, baselines=("transfer",)).quick()
+    plan = plan_study(quick_dataset, OPTIMIZED, config)
+    study = plan.condition_tasks["all"]
+    assert plan.conditions[3:] == tuple(f"only_{t}" for t in study)
+    clusters = {t: 1 + i % 3 for i, t in enumerate(study)}
+    result = run_study(quick_dataset, OPTIMIZED, config, progress=None, task_clusters=clusters)
+    block = result.to_json()["baselines"]["transfer"]
+    assert block["tasks"] == sorted(study, key=lambda t: (clusters[t], study.index(t)))
+    assert np.array(block["rmse"], dtype=float).shape == (len(study), len(study))
+    m = result.metrics
+    for i, t in enumerate(block["tasks"]):
+        own = m[(m["condition"] == f"only_{t}") & (m["task"] == t)]["rmse"]
+        assert block["diagonal"][i] == pytest.approx(own.mean()) and block["rmse"][i][i] == block["diagonal"][i]
+    pairs = [(i, j) for i in range(len(study)) for j in range(len(study)) if i != j]
+    within = [block["rmse"][i][j] for i, j in pairs if block["clusters"][i] == block["clusters"][j]]
+    assert block["within_cluster_mean"] == pytest.approx(np.mean(within))
+    written = {p.name for p in result.write(tmp_path)}
+    assert "transfer.png" in written and "## Baseline: task transfer" in (tmp_path / "summary.md").read_text()

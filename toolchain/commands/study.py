@@ -64,6 +64,18 @@ def _has_table(path: Path, name: str) -> bool:
         return name in tomllib.load(fh)
 
 
+def task_clusters(doc: dict) -> dict[str, int] | None:
+    """Each task's cluster in a task_selection document: the cluster holding most of its rows of M (the
+    transfer baseline's order); None without clusters."""
+    clusters = doc.get("clusters") or []
+    best: dict[str, tuple[int, int]] = {}
+    for cluster in clusters:
+        for t in cluster.get("tasks", []):
+            if t["A"] > best.get(t["task"], (-1, 0))[0]:
+                best[t["task"]] = (int(t["A"]), int(cluster["cluster"]))
+    return {task: c for task, (_, c) in best.items()} or None
+
+
 def read_selected_tasks(path: Path) -> list[str]:
     """The optimized task set of a task_selection.json."""
     import json
@@ -82,21 +94,25 @@ def read_selected_tasks(path: Path) -> list[str]:
     return tasks
 
 
-def optimized_tasks(args: argparse.Namespace, dataset: Dataset) -> tuple[list[str], str]:
-    """(task set, where it came from) when no --selection is given."""
+def optimized_tasks(args: argparse.Namespace, dataset: Dataset) -> tuple[list[str], str, dict[str, int] | None]:
+    """(task set, where it came from, each task's cluster) when no --selection is given."""
+    import json
+
     from toolchain.layout import ArtifactLayout
 
     earlier = ArtifactLayout(args.out).task_selection
     if earlier.is_file():
-        return read_selected_tasks(earlier), str(earlier)
+        return read_selected_tasks(earlier), str(earlier), task_clusters(json.loads(earlier.read_text()))
     from toolchain.config import load_section
     from toolchain.selection import SelectionConfig, select_tasks
 
-    return select_tasks(dataset, load_section(SelectionConfig, args.config, "selection")).selected_tasks, "select_tasks"
+    result = select_tasks(dataset, load_section(SelectionConfig, args.config, "selection"))
+    return result.selected_tasks, "select_tasks", task_clusters(result.to_json())
 
 
 def run(args: argparse.Namespace) -> int:
     import dataclasses
+    import json
 
     from toolchain.artifacts import staged_output, write_manifest
     from toolchain.config import load_section, to_dict
@@ -129,8 +145,12 @@ def run(args: argparse.Namespace) -> int:
     root = Path(args.data) if args.data is not None else Path(ensure_twin(quick=args.quick, seed=config.seed))
     given = read_selected_tasks(args.selection) if args.selection is not None else None  # fail before loading
     dataset = load_dataset(root)
-    tasks, source = (given, str(args.selection)) if given is not None else optimized_tasks(args, dataset)
-    result = run_study(dataset, tasks, config, engine=engine)
+    if given is not None:
+        tasks, source = given, str(args.selection)
+        clusters = task_clusters(json.loads(Path(args.selection).read_text()))
+    else:
+        tasks, source, clusters = optimized_tasks(args, dataset)
+    result = run_study(dataset, tasks, config, engine=engine, task_clusters=clusters)
     final = ArtifactLayout(args.out).study
     with staged_output(final) as folder:
         result.write(folder)

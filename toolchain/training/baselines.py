@@ -7,8 +7,13 @@ train in the same batched run). The optimized set's mean RMSE over folds is plac
 distribution: `rmse_better_than` is the share of random sets with a higher RMSE, and the one-sided
 permutation p-value (H0: the optimized set is one more random draw) is
 (1 + #{random RMSE <= optimized RMSE}) / (N + 1); for R² the same with the order reversed.
-The other baselines of the roadmap (forward selection, the task-count curve, the transfer matrix) are
-not part of this version; asking for one is an error that says so.
+`transfer`: one model per fold and study task, trained on that task alone (conditions only_<task>),
+tested on every task of the left-out subject: a matrix of mean RMSE over folds, rows the training task
+and columns the test task, ordered by cluster (each task in the cluster holding most of its rows of M,
+from the selection); its diagonal is each task's own LOSO RMSE, and the means of the off-diagonal
+entries within and between clusters say whether tasks of one cluster stand in for each other.
+The other baselines of the roadmap (forward selection, the task-count curve) are not part of this
+version; asking for one is an error that says so.
 """
 
 from __future__ import annotations
@@ -21,7 +26,8 @@ import numpy as np
 from toolchain.errors import ToolchainError
 
 RANDOM_PREFIX = "random_"
-NOT_YET = ("forward", "curve", "transfer")
+TRANSFER_PREFIX = "only_"
+NOT_YET = ("forward", "curve")
 
 
 @dataclass(frozen=True)
@@ -30,17 +36,26 @@ class RandomBaseline:
     same_mix: bool  # keep the optimized set's cyclic / non-cyclic mix
 
 
+def wants_transfer(specs: tuple[str, ...] | list[str]) -> bool:
+    return "transfer" in specs
+
+
 def parse_baselines(specs: tuple[str, ...] | list[str]) -> RandomBaseline | None:
-    """The random baseline of `specs` ("random:N" or "random:N:mix"), None without one."""
+    """The random baseline of `specs` ("random:N" or "random:N:mix"), None without one; "transfer" is
+    checked to appear at most once."""
     found: RandomBaseline | None = None
+    if list(specs).count("transfer") > 1:
+        raise ToolchainError("--baseline transfer: give it once")
     for spec in specs:
+        if spec == "transfer":
+            continue
         parts = str(spec).split(":")
         if parts[0] in NOT_YET:
             raise ToolchainError(f"--baseline {spec}: the {parts[0]} baseline is not available in this version "
                                  "(available: random:N, random:N:mix)")
         if parts[0] != "random" or len(parts) not in (2, 3) or not parts[1].isdigit() or int(parts[1]) < 2 \
                 or (len(parts) == 3 and parts[2] != "mix"):
-            raise ToolchainError(f"--baseline {spec!r}: expected random:N or random:N:mix with N >= 2")
+            raise ToolchainError(f"--baseline {spec!r}: expected random:N or random:N:mix with N >= 2, or transfer")
         if found is not None:
             raise ToolchainError(f"--baseline {spec}: give the random baseline once")
         found = RandomBaseline(int(parts[1]), len(parts) == 3)
@@ -101,3 +116,21 @@ def random_summary(names: list[str], sets: list[list[str]], rmse: dict[str, list
         "rmse_better_than": rmse_place["better_than"], "rmse_p_value": rmse_place["p_value"],
         "r2_better_than": r2_place["better_than"], "r2_p_value": r2_place["p_value"],
     }
+
+
+def transfer_summary(tasks: list[str], rmse: dict[tuple[str, str], float], clusters: dict[str, int] | None
+                     ) -> dict[str, Any]:
+    """The transfer block of results.json. `rmse[(train, test)]`: mean over folds of the RMSE on `test` of
+    the model trained on `train` alone; `clusters`: each task's cluster (None: catalog order, no means)."""
+    order = sorted(tasks, key=lambda t: (clusters.get(t, 10 ** 6), tasks.index(t))) if clusters else list(tasks)
+    matrix = [[rmse.get((a, b)) for b in order] for a in order]
+    block: dict[str, Any] = {"tasks": order, "clusters": [clusters.get(t) for t in order] if clusters else None,
+                             "rmse": matrix, "diagonal": [rmse.get((t, t)) for t in order]}
+    if clusters:
+        within = [rmse[a, b] for a in order for b in order if a != b and (a, b) in rmse
+                  and clusters.get(a) == clusters.get(b)]
+        between = [rmse[a, b] for a in order for b in order if a != b and (a, b) in rmse
+                   and clusters.get(a) != clusters.get(b)]
+        block["within_cluster_mean"] = float(np.mean(within)) if within else None
+        block["between_cluster_mean"] = float(np.mean(between)) if between else None
+    return block

@@ -17,7 +17,7 @@ import numpy as np
 from toolchain.plotting import plt, save_png
 from toolchain.training.conditions import CONDITIONS
 
-FIG4, FIG5, FIG_RANDOM = "fig4_rmse_r2.png", "fig5_estimates.png", "random_baseline.png"
+FIG4, FIG5, FIG_RANDOM, FIG_TRANSFER = "fig4_rmse_r2.png", "fig5_estimates.png", "random_baseline.png", "transfer.png"
 FIG5_WINDOW_S = 4.0
 _COLOURS = {"all": "tab:blue", "optimized": "tab:orange", "cyclic": "tab:green"}
 
@@ -103,7 +103,32 @@ def write_figures(result: Any, folder: Path) -> list[Path]:
     if "random" in result.baselines:
         paths.append(folder / FIG_RANDOM)
         random_baseline_figure(result, paths[-1])
+    if "transfer" in result.baselines:
+        paths.append(folder / FIG_TRANSFER)
+        transfer_figure(result.baselines["transfer"], paths[-1])
     return paths
+
+
+def transfer_figure(block: dict[str, Any], path: Path) -> None:
+    """Heatmap of the transfer matrix (rows: training task, columns: test task), cluster borders drawn."""
+    tasks = block["tasks"]
+    values = np.array([[np.nan if v is None else v for v in row] for row in block["rmse"]], dtype=np.float64)
+    fig, ax = plt.subplots(figsize=(8.0, 7.0))
+    image = ax.imshow(values, cmap="viridis_r")
+    fig.colorbar(image, ax=ax, label="LOSO RMSE, mean over folds [Nm/kg]")
+    ax.set_xticks(range(len(tasks)), tasks, rotation=90, fontsize=7)
+    ax.set_yticks(range(len(tasks)), tasks, fontsize=7)
+    ax.set_xlabel("tested on")
+    ax.set_ylabel("trained on")
+    if block.get("within_cluster_mean") is not None and block.get("between_cluster_mean") is not None:
+        edges = [i for i in range(1, len(tasks)) if block["clusters"][i] != block["clusters"][i - 1]]
+        for e in edges:
+            ax.axhline(e - 0.5, color="w", lw=1)
+            ax.axvline(e - 0.5, color="w", lw=1)
+        ax.set_title(f"within-cluster mean {block['within_cluster_mean']:.3f}, between "
+                     f"{block['between_cluster_mean']:.3f} Nm/kg", fontsize=10)
+    fig.tight_layout()
+    save_png(fig, path, dpi=120)
 
 
 def random_baseline_figure(result: Any, path: Path) -> None:

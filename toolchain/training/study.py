@@ -32,7 +32,15 @@ from toolchain.data.subjects import DroppedSubject, check_share, too_few_cyclic_
 from toolchain.errors import ToolchainError
 from toolchain.interface import INPUT_COLUMNS, TARGET_COLUMN
 from toolchain.training import stats
-from toolchain.training.baselines import RANDOM_PREFIX, parse_baselines, random_summary, random_task_sets
+from toolchain.training.baselines import (
+    RANDOM_PREFIX,
+    TRANSFER_PREFIX,
+    parse_baselines,
+    random_summary,
+    random_task_sets,
+    transfer_summary,
+    wants_transfer,
+)
 from toolchain.training.batched import ModelJob
 from toolchain.training.conditions import CONDITIONS, condition_tasks
 from toolchain.training.engines import Engine, train_models
@@ -117,6 +125,8 @@ def plan_study(dataset: Any, optimized_tasks: list[str], config: StudyConfig) ->
     if baseline is not None:
         sets = random_task_sets(tasks["all"], tasks["cyclic"], tasks["optimized"], baseline, config.seed)
         tasks.update({f"{RANDOM_PREFIX}{i + 1:02d}": s for i, s in enumerate(sets)})
+    if wants_transfer(config.baselines):
+        tasks.update({f"{TRANSFER_PREFIX}{t}": [t] for t in tasks["all"]})
     conditions = tuple(tasks)
     samples = dataset.samples
     dropped = too_few_cyclic_trials(samples, tasks["cyclic"], config.min_cyclic_trial_share)
@@ -246,8 +256,10 @@ def evaluate(plan: StudyPlan, models: list[TrainedModel]) -> tuple[pd.DataFrame,
 
 
 def run_study(dataset: Any, optimized_tasks: list[str], config: StudyConfig | None = None,
-              progress: Callable[[str], None] | None = _stderr, engine: Engine | None = None) -> StudyResult:
-    """Train every fold x condition model (batched), test each on its left-out subject, compare conditions."""
+              progress: Callable[[str], None] | None = _stderr, engine: Engine | None = None,
+              task_clusters: dict[str, int] | None = None) -> StudyResult:
+    """Train every fold x condition model (batched), test each on its left-out subject, compare conditions.
+    `task_clusters` (each task's cluster, from the selection) orders the transfer baseline's matrix."""
     config = config or StudyConfig()
     plan = plan_study(dataset, optimized_tasks, config)
     if progress:
@@ -279,11 +291,21 @@ def run_study(dataset: Any, optimized_tasks: list[str], config: StudyConfig | No
         result.baselines["random"] = random_summary(
             randoms, [plan.condition_tasks[c] for c in randoms], {c: result.per_fold(c, "rmse") for c in keep},
             {c: result.per_fold(c, "r2") for c in keep}, baseline)
+    if wants_transfer(config.baselines):
+        result.baselines["transfer"] = transfer_summary(plan.condition_tasks["all"], _transfer_rmse(metrics),
+                                                        task_clusters)
     if progress:
         for c in CONDITIONS:
             r, q = stats.mean_sd(per_fold_rmse[c]), stats.mean_sd(result.per_fold(c, "r2"))
             progress(f"{c:>9}: RMSE {_fmt(r)} Nm/kg, R² {_fmt(q)}")
     return result
+
+
+def _transfer_rmse(metrics: pd.DataFrame) -> dict[tuple[str, str], float]:
+    """Mean over folds of the RMSE on each test task of each single-task model (folds without the task skipped)."""
+    rows = metrics[metrics["condition"].str.startswith(TRANSFER_PREFIX) & (metrics["task"] != "")]
+    means = rows.assign(train=rows["condition"].str.removeprefix(TRANSFER_PREFIX)).groupby(["train", "task"])["rmse"]
+    return {(str(a), str(b)): float(v) for (a, b), v in means.mean().items() if np.isfinite(v)}
 
 
 def _fmt(ms: dict) -> str:

@@ -53,6 +53,7 @@ def summary_markdown(doc: dict[str, Any], figures: list[str]) -> str:
     for task in conds["all"]["tasks"]:
         lines.append(f"| {task} | " + " | ".join(_ms(conds[c]["per_task"][task]["rmse"]) for c in conds) + " |")
     lines += _random_baseline(doc.get("baselines", {}).get("random"))
+    lines += _transfer(doc.get("baselines", {}).get("transfer"))
     epochs = [m["epochs_run"] for m in doc["training"]]
     per_task = doc["config"].get("models_per_task", 0)
     how = f"in batched groups of {per_task}" if per_task and per_task < len(epochs) else "in one batched network"
@@ -75,3 +76,17 @@ def _random_baseline(block: dict[str, Any] | None) -> list[str]:
             f"random sets, one-sided permutation p = {block['rmse_p_value']:.3f}",
             f"- optimized R² {block['optimized']['r2']:.3f}: better than {block['r2_better_than']:.0%}, "
             f"p = {block['r2_p_value']:.3f}"]
+
+
+def _transfer(block: dict[str, Any] | None) -> list[str]:
+    if block is None:
+        return []
+    diagonal = [v for v in block["diagonal"] if v is not None]
+    lines = ["", "## Baseline: task transfer", "",
+             f"One model per fold and task, trained on that task alone, tested on every task of the left-out subject "
+             f"({len(block['tasks'])} x {len(block['tasks'])} matrix in results.json and the figure). Own-task RMSE "
+             f"(the diagonal): {min(diagonal):.3f} .. {max(diagonal):.3f} Nm/kg."]
+    if block.get("within_cluster_mean") is not None:
+        lines.append(f"- mean RMSE on another task of the same cluster {block['within_cluster_mean']:.3f}, of another "
+                     f"cluster {block['between_cluster_mean']:.3f} Nm/kg")
+    return lines
