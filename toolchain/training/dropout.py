@@ -18,6 +18,7 @@ touch memory. Both give the same bits (tests/training/test_dropout.py) and the s
 from __future__ import annotations
 
 import numpy as np
+import torch
 
 GOLDEN64 = np.uint64(0x9E3779B97F4A7C15)
 _MASK32 = np.uint64(0xFFFFFFFF)
@@ -60,3 +61,12 @@ def keep_mask(key: int | np.uint64, n_layers: int, width: int, batch_size: int, 
     """Keep-mask (bool) [layer, width, batch_size] of one step, in unit order."""
     units = np.arange(n_layers * width * batch_size, dtype=np.uint32)
     return (unit_bits(key, units) >= np.uint32(threshold)).reshape(n_layers, width, batch_size)
+
+
+def multipliers(keys: np.ndarray, n_layers: int, width: int, batch_size: int, p: float,
+                dtype: torch.dtype) -> torch.Tensor:
+    """Inverted-dropout multipliers [step, layer, width, batch_size] (0, or `keep_scale(p)` where kept) of
+    the steps with `keys`, in unit order."""
+    threshold = keep_threshold(p)
+    keep = np.stack([keep_mask(key, n_layers, width, batch_size, threshold) for key in np.atleast_1d(keys)])
+    return torch.from_numpy(keep.view(np.uint8)).to(dtype).mul_(keep_scale(p))

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import socket
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -71,8 +72,6 @@ def _train_group(pool_x: np.ndarray, pool_y: np.ndarray, jobs: list[ModelJob], c
     """One Ray task. A CPU worker must run the step the driver would (native kernels or torch ops):
     the two round differently, and the models would silently differ from an in-process run."""
     if device == "cpu" and (load_native().kernels is not None) != driver_native:
-        import socket
-
         raise ToolchainError(f"Ray worker {socket.gethostname()}: {load_native().reason}, where the driver "
                              f"{'has' if driver_native else 'has no'} native kernels; install the same compiler "
                              "on every machine (or set TOOLCHAIN_NATIVE_KERNELS=0 everywhere)")

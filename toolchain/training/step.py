@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from toolchain.errors import ToolchainError
-from toolchain.training.dropout import keep_mask, keep_scale, keep_threshold
+from toolchain.training.dropout import keep_scale, keep_threshold, multipliers
 from toolchain.training.model import FCNN
 from toolchain.training.native import NativeKernels
 
@@ -155,18 +155,12 @@ class TorchBlocks:
         self.layout = layout
         self._masks = torch.empty(0)  # this step's dropout multipliers, drawn at layer 0
 
-    def _keep(self, keys: np.ndarray, batch: int, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
-        """Dropout multipliers [k, layer, width, batch] of this step (0 or keep_scale)."""
-        lay = self.layout
-        keep = np.stack([keep_mask(key, lay.n_layers, lay.width, batch, lay.keep_threshold) for key in keys])
-        return torch.from_numpy(keep.view(np.uint8)).to(device=device, dtype=dtype).mul_(lay.keep_scale)
-
     def forward(self, layer: int, z: torch.Tensor, rows: StepRows, params: Params, keys: np.ndarray,
                 run_mean: torch.Tensor, run_var: torch.Tensor) -> tuple[torch.Tensor, tuple[torch.Tensor, ...]]:
         lay = self.layout
         k, _, batch = z.shape
         if layer == 0:
-            self._masks = self._keep(keys, batch, z.dtype, z.device)
+            self._masks = multipliers(keys, lay.n_layers, lay.width, batch, lay.p, z.dtype).to(z.device)
         kept = self._masks[:, layer]
         if not rows.full:
             z = z * rows.valid

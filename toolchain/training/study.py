@@ -100,7 +100,11 @@ class StudyPlan:
     test_idx: list[np.ndarray]          # per fold: rows of the left-out subject (all study tasks)
     jobs: list[ModelJob]                # fold-major: jobs[f * len(conditions) + c]
     dropped_subjects: list[DroppedSubject] = field(default_factory=list)  # out of the analysis as a whole
-    conditions: tuple[str, ...] = CONDITIONS  # the three, then any baseline task sets (random_01, ...)
+
+    @property
+    def conditions(self) -> tuple[str, ...]:
+        """The three conditions, then any baseline task sets (random_01, ..., only_<task>), in job order."""
+        return tuple(self.condition_tasks)
 
     def job(self, fold: int, condition: str) -> ModelJob:
         return self.jobs[fold * len(self.conditions) + self.conditions.index(condition)]
@@ -160,7 +164,7 @@ def plan_study(dataset: Any, optimized_tasks: list[str], config: StudyConfig) ->
                 val = _subsample(val, _val_cap(config), rng)
             jobs.append(ModelJob(train, val, seed=seed, name=f"{left_out}/{condition}"))
     return StudyPlan(pool=pool, condition_tasks=tasks, subjects=subjects[:n_folds], test_idx=test_idx, jobs=jobs,
-                     dropped_subjects=dropped, conditions=conditions)
+                     dropped_subjects=dropped)
 
 
 @dataclass

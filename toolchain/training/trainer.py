@@ -25,7 +25,7 @@ import torch.nn.functional as F
 from toolchain.config import to_dict
 from toolchain.errors import ToolchainError
 from toolchain.interface import N_INPUTS
-from toolchain.training.dropout import keep_mask, keep_scale, keep_threshold, step_keys
+from toolchain.training.dropout import multipliers, step_keys
 from toolchain.training.model import FCNN, Standardizer
 
 EVAL_CHUNK = 65536  # rows per forward pass when evaluating; bounds memory, not results
@@ -128,10 +128,8 @@ def epoch_batches(rng: np.random.Generator, n: int, batch_size: int) -> tuple[np
 def step_dropout(dropout_seed: int, step: int, n_layers: int, width: int, n_rows: int, config: TrainConfig,
                  p: float, dtype: torch.dtype) -> torch.Tensor:
     """Dropout multipliers [layer, n_rows, width] of one step of `train_model` (see `dropout.py`)."""
-    key = step_keys(np.array([dropout_seed]), np.array([step]))[0]
-    keep = keep_mask(key, n_layers, width, config.batch_size, keep_threshold(p))[:, :, :n_rows]
-    mask = torch.from_numpy(np.ascontiguousarray(keep.transpose(0, 2, 1)).view(np.uint8))
-    return mask.to(dtype).mul_(keep_scale(p))
+    keys = step_keys(np.array([dropout_seed]), np.array([step]))
+    return multipliers(keys, n_layers, width, config.batch_size, p, dtype)[0, :, :, :n_rows].transpose(1, 2)
 
 
 def drop_pre_norm_bias_grads(model: FCNN) -> None:
