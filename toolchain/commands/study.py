@@ -76,8 +76,8 @@ def task_clusters(doc: dict) -> dict[str, int] | None:
     return {task: c for task, (_, c) in best.items()} or None
 
 
-def read_selected_tasks(path: Path) -> list[str]:
-    """The optimized task set of a task_selection.json."""
+def read_selection(path: Path) -> tuple[list[str], dict[str, int] | None]:
+    """The optimized task set of a task_selection.json, and each task's cluster (`task_clusters`)."""
     import json
 
     from toolchain.errors import ToolchainError
@@ -91,18 +91,17 @@ def read_selected_tasks(path: Path) -> list[str]:
     tasks = doc.get("selected_tasks") if isinstance(doc, dict) else None
     if not isinstance(tasks, list) or not all(isinstance(t, str) for t in tasks):
         raise ToolchainError(f"{path}: key 'selected_tasks' must be a list of task names")
-    return tasks
+    return tasks, task_clusters(doc)
 
 
 def optimized_tasks(args: argparse.Namespace, dataset: Dataset) -> tuple[list[str], str, dict[str, int] | None]:
     """(task set, where it came from, each task's cluster) when no --selection is given."""
-    import json
-
     from toolchain.layout import ArtifactLayout
 
     earlier = ArtifactLayout(args.out).task_selection
     if earlier.is_file():
-        return read_selected_tasks(earlier), str(earlier), task_clusters(json.loads(earlier.read_text()))
+        tasks, clusters = read_selection(earlier)
+        return tasks, str(earlier), clusters
     from toolchain.config import load_section
     from toolchain.selection import SelectionConfig, select_tasks
 
@@ -112,7 +111,6 @@ def optimized_tasks(args: argparse.Namespace, dataset: Dataset) -> tuple[list[st
 
 def run(args: argparse.Namespace) -> int:
     import dataclasses
-    import json
 
     from toolchain.artifacts import staged_output, write_manifest
     from toolchain.config import load_section, to_dict
@@ -143,11 +141,10 @@ def run(args: argparse.Namespace) -> int:
     if args.data is not None and not Path(args.data).exists():
         raise ToolchainError(f"--data {args.data}: no such folder; give a ProcessedData root or leave --data out")
     root = Path(args.data) if args.data is not None else Path(ensure_twin(quick=args.quick, seed=config.seed))
-    given = read_selected_tasks(args.selection) if args.selection is not None else None  # fail before loading
+    given = read_selection(args.selection) if args.selection is not None else None  # fail before loading
     dataset = load_dataset(root)
     if given is not None:
-        tasks, source = given, str(args.selection)
-        clusters = task_clusters(json.loads(Path(args.selection).read_text()))
+        (tasks, clusters), source = given, str(args.selection)
     else:
         tasks, source, clusters = optimized_tasks(args, dataset)
     result = run_study(dataset, tasks, config, engine=engine, task_clusters=clusters)
