@@ -53,13 +53,14 @@ typedef struct {
  * x'[i] = x[i] - in_offset (in_offset 0 for layer 0, the previous layer's act_min after it) and writes
  * y - act_min as int16. Rows go in pairs a = 2p, b = 2p+1, a zero row pads an odd count:
  * - packed: one int16 lane per input, v = 256 * w[b][i] + w[a][i], two lanes a word (inputs 2g, 2g+1);
- *   the words of two pairs are interleaved two by two (see fcnn_dense_s8.c and toolchain/deploy/dsp_layout.py).
- * - requant, the plan: per block of two pairs the accumulator starts S0 A0 S1 A1, each pair's
+ *   the words of three pairs (a block) interleaved, the block's words padded to an odd count; the pairs
+ *   after the last block in input order (see fcnn_dense_s8.c and toolchain/deploy/dsp_layout.py).
+ * - requant, the plan: per block of three pairs the accumulator starts S0 A0 S1 A1 S2 A2, each pair's
  *   {bias_a + 256 * bias_b (mod 2^32), bias_a} with in_offset folded into both biases, then per row
  *   {mult, r, k}: row a: shift = 32 + k, r = 2^(k-1) + output_zp * 2^k; row b is requantized from
  *   256 * acc, so its k and r carry 8 more bits; y = clamp(SMMLA(acc, mult, r) >> k, act_min, 127).
- *   A last lone pair follows as {S0 A0} and its two rows (one if the other is the padding row); four
- *   zero words end a plan without one. */
+ *   Each pair after the last block follows as {S0 A0} and its two rows (one if the other is the padding
+ *   row); zero words follow until six words come after the last block. */
 typedef struct {
     int32_t in_dim;
     int32_t out_dim;

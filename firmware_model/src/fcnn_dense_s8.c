@@ -72,8 +72,11 @@ void fcnn_dense_s8(const fcnn_dense_s8_t *layer, const int8_t *in, int8_t *out)
  *   A += SMLAD(SXTB16(v), x)    = sum w_a x'               (the low byte of each lane is w_a)
  * With S starting at bias_a + 256 bias_b and A at bias_a, A ends as row a's accumulator and S - A as
  * 256 times row b's, exact in int32 (the header checks |acc_b| < 2^23). Three instructions per four
- * MACs, no per-weight unpacking. Two row pairs share each input load: a step loads two input words
- * (LDRD) and four weight words (LDM) for 16 MACs.
+ * MACs, no per-weight unpacking. Three row pairs (a block, six accumulators) share each input load: a
+ * step loads two input words (LDRD) and six weight words (two LDMs of three) for 24 MACs, 29 cycles on
+ * the Cortex-M4; blocks of two pairs took 20 cycles for 16 MACs, and a block's fixed cost (entry,
+ * requantization, loop) is shared by six rows instead of four. A block's input words are padded to an
+ * odd count (the padding word's weights are zero), so its last word always runs after the loop.
  *
  * Requantization: for shift = 32 + k, k >= 1,
  *   (acc * m + 2^(shift-1)) >> shift == (floor(acc * m / 2^32) + 2^(k-1)) >> k     (nested floors)
@@ -172,110 +175,109 @@ static void requant_one_pair(const fcnn_acc_t *acc, const int32_t *rq, uint32_t 
     memcpy(out, &y, sizeof y);
 }
 
-/* State of the block loop, in memory: the block asm needs all fourteen registers for the MACs. */
+/* State of the block loop, in memory: the block asm needs thirteen registers for the MACs. */
 typedef struct {
+    uint32_t amin; /* act_min in both int16 lanes */
     int16_t *out;
     const int32_t *rq; /* the plan (fcnn_types.h) */
-    uint32_t amin;     /* act_min in both int16 lanes */
     const uint32_t *x;
-    int32_t passes; /* passes through the unrolled steps (at least 1) */
-    int32_t entry;  /* byte offset of the first pass's first step in the unrolled code (then its address) */
-    int32_t lone;   /* 1 if the input word count is odd */
-    const int16_t *end;
+    int32_t entry;         /* byte offset of the first pass's first step in the unrolled code (then its address) */
+    const uint32_t *x_end; /* x after a block's steps (its last, odd word excluded) */
+    const int16_t *end;    /* out after the last block */
 } fcnn_blocks_t;
 
-/* The byte offsets the block asm addresses the state at ([lr, #offset]). LDM/STM lr {r1, r5, r6} need
- * out, rq, amin as consecutive words from offset 0, LDRD r0, r1 needs x and passes as consecutive words. */
-#define FCNN_BLOCKS_OUT 0
-#define FCNN_BLOCKS_RQ 4
-#define FCNN_BLOCKS_AMIN 8
+/* The byte offsets the block asm addresses the state at ([lr, #offset]). LDM lr {r0, r1, r5} needs amin,
+ * out, rq as consecutive words from offset 0, LDRD r0, r1 x and entry as consecutive words. */
+#define FCNN_BLOCKS_AMIN 0
+#define FCNN_BLOCKS_OUT 4
+#define FCNN_BLOCKS_RQ 8
 #define FCNN_BLOCKS_X 12
-#define FCNN_BLOCKS_PASSES 16
-#define FCNN_BLOCKS_ENTRY 20
-#define FCNN_BLOCKS_LONE 24
-#define FCNN_BLOCKS_END 28
+#define FCNN_BLOCKS_ENTRY 16
+#define FCNN_BLOCKS_X_END 20
+#define FCNN_BLOCKS_END 24
 
 #define FCNN_CHECK_BLOCKS(field, offset)                                                          \
     typedef char fcnn_check_blocks_##field##_offset[offsetof(fcnn_blocks_t, field) == (offset) && \
                                                     sizeof(((fcnn_blocks_t *)0)->field) == 4 ? 1 : -1]
+FCNN_CHECK_BLOCKS(amin, FCNN_BLOCKS_AMIN);
 FCNN_CHECK_BLOCKS(out, FCNN_BLOCKS_OUT);
 FCNN_CHECK_BLOCKS(rq, FCNN_BLOCKS_RQ);
-FCNN_CHECK_BLOCKS(amin, FCNN_BLOCKS_AMIN);
 FCNN_CHECK_BLOCKS(x, FCNN_BLOCKS_X);
-FCNN_CHECK_BLOCKS(passes, FCNN_BLOCKS_PASSES);
 FCNN_CHECK_BLOCKS(entry, FCNN_BLOCKS_ENTRY);
-FCNN_CHECK_BLOCKS(lone, FCNN_BLOCKS_LONE);
+FCNN_CHECK_BLOCKS(x_end, FCNN_BLOCKS_X_END);
 FCNN_CHECK_BLOCKS(end, FCNN_BLOCKS_END);
-typedef char fcnn_check_blocks_ldm_out_rq_amin[FCNN_BLOCKS_OUT == 0 && FCNN_BLOCKS_RQ == FCNN_BLOCKS_OUT + 4 &&
-                                               FCNN_BLOCKS_AMIN == FCNN_BLOCKS_RQ + 4 ? 1 : -1];
-typedef char fcnn_check_blocks_ldrd_x_passes[FCNN_BLOCKS_PASSES == FCNN_BLOCKS_X + 4 ? 1 : -1];
+typedef char fcnn_check_blocks_ldm_amin_out_rq[FCNN_BLOCKS_AMIN == 0 && FCNN_BLOCKS_OUT == FCNN_BLOCKS_AMIN + 4 &&
+                                               FCNN_BLOCKS_RQ == FCNN_BLOCKS_OUT + 4 ? 1 : -1];
+typedef char fcnn_check_blocks_ldrd_x_entry[FCNN_BLOCKS_ENTRY == FCNN_BLOCKS_X + 4 ? 1 : -1];
 
 #define FCNN_STR_(x) #x
 #define FCNN_STR(x) FCNN_STR_(x)
 #define FCNN_STATE(field) "[lr, #" FCNN_STR(FCNN_BLOCKS_##field) "]"
 
-/* Steps per pass of the unrolled MAC code, and the bytes of one step (14 32-bit instructions). */
-#define FCNN_UNROLL 12
-#define FCNN_STEP_BYTES 56
+/* Steps per pass of the unrolled MAC code, and the bytes of one step (21 32-bit instructions). */
+#define FCNN_UNROLL 6
+#define FCNN_STEP_BYTES 84
+#define FCNN_BLOCK_PAIRS 3 /* toolchain/deploy/dsp_layout.py BLOCK_PAIRS */
 
 /* The requantization of one pair: a = row a's accumulator and s its pair's S, in the registers named;
- * rq (r5) the pair's six constants, read three at a time into r2-r4; r6 act_min in both lanes; r1 out. */
+ * rq (r5) the pair's six constants, read three at a time into r2-r4; r0 act_min in both lanes; r1 out. */
 #define FCNN_ROW(acc) "ldmia r5!, {r2, r3, r4}\n\t" "smmla " acc ", " acc ", r2, r3\n\t" "asr " acc ", " acc ", r4\n\t"
 #define FCNN_REQUANT_PAIR(s, a)                                                                   \
     "sub " s ", " s ", " a "\n\t" /* 256 * acc_b */                                               \
     FCNN_ROW(a) FCNN_ROW(s)                                                                       \
     "pkhbt " a ", " a ", " s ", lsl #16\n\t" "ssat16 " a ", #8, " a "\n\t"                        \
-    "ssub16 " a ", " a ", r6\n\t" "usat16 " a ", #8, " a "\n\t" "str " a ", [r1], #4\n\t"
+    "ssub16 " a ", " a ", r0\n\t" "usat16 " a ", #8, " a "\n\t" "str " a ", [r1], #4\n\t"
 
-#define FCNN_BLOCK_STEP                                                           \
-    "ldrd r6, r7, [r0], #8\n\t"                                                   \
-    "ldmia r12!, {r2, r3, r4, r5}\n\t"                                            \
-    "smlad r8, r2, r6, r8\n\t" "sxtb16 r2, r2\n\t" "smlad r9, r2, r6, r9\n\t"     \
-    "smlad r8, r3, r7, r8\n\t" "sxtb16 r3, r3\n\t" "smlad r9, r3, r7, r9\n\t"     \
-    "smlad r10, r4, r6, r10\n\t" "sxtb16 r4, r4\n\t" "smlad r11, r4, r6, r11\n\t" \
-    "smlad r10, r5, r7, r10\n\t" "sxtb16 r5, r5\n\t" "smlad r11, r5, r7, r11\n\t"
+/* One input word (the register x) into the block's three pairs, their weight words read into r1-r3. */
+#define FCNN_BLOCK_WORD(x)                                                          \
+    "ldmia r12!, {r1, r2, r3}\n\t"                                                  \
+    "smlad r6, r1, " x ", r6\n\t" "sxtb16 r1, r1\n\t" "smlad r7, r1, " x ", r7\n\t" \
+    "smlad r8, r2, " x ", r8\n\t" "sxtb16 r2, r2\n\t" "smlad r9, r2, " x ", r9\n\t" \
+    "smlad r10, r3, " x ", r10\n\t" "sxtb16 r3, r3\n\t" "smlad r11, r3, " x ", r11\n\t"
 
-#define FCNN_STEPS_4 FCNN_BLOCK_STEP FCNN_BLOCK_STEP FCNN_BLOCK_STEP FCNN_BLOCK_STEP
+#define FCNN_BLOCK_STEP "ldrd r4, r5, [r0], #8\n\t" FCNN_BLOCK_WORD("r4") FCNN_BLOCK_WORD("r5")
+#define FCNN_STEPS_2 FCNN_BLOCK_STEP FCNN_BLOCK_STEP
+#if FCNN_UNROLL == 6
+#define FCNN_UNROLLED FCNN_STEPS_2 FCNN_STEPS_2 FCNN_STEPS_2
+#else
+#define FCNN_UNROLLED FCNN_STEPS_2 FCNN_STEPS_2 FCNN_STEPS_2 FCNN_STEPS_2
+#endif
 
-/* Every block of four rows; returns the weight pointer after them. r0 inputs, r1 passes, then outputs;
- * r2-r5 weights, then requantization constants; r6 r7 inputs; r8-r11 S0 A0 S1 A1; r12 weights; lr the
- * state. The MACs enter the unrolled steps part-way (Duff's device) so no step needs a loop test. */
+/* Every block of three pairs; returns the weight pointer after them. r0 inputs, then act_min; r1-r3
+ * weights, then out and requantization constants; r4 r5 inputs, then constants and rq; r6-r11 S0 A0 S1
+ * A1 S2 A2; r12 weights; lr the state. The MACs enter the unrolled steps part-way (Duff's device), pass
+ * through them until the inputs reach x_end, then take the block's last (odd) input word. */
 static const uint32_t *blocks(fcnn_blocks_t *state, const uint32_t *weights)
 {
     register const uint32_t *pw __asm__("r12") = weights;
     register fcnn_blocks_t *st __asm__("lr") = state;
     __asm__ volatile(
-        "ldr r6, " FCNN_STATE(ENTRY) "\n\t"
-        "adr r7, 2f\n\t"
-        "add r7, r7, r6\n\t"
-        "str r7, " FCNN_STATE(ENTRY) "\n\t" /* the entry offset becomes the entry address */
+        "ldr r1, " FCNN_STATE(ENTRY) "\n\t"
+        "adr r2, 2f\n\t"
+        "add r1, r1, r2\n\t"
+        "str r1, " FCNN_STATE(ENTRY) "\n\t" /* the entry offset becomes the entry address */
         "ldr r5, " FCNN_STATE(RQ) "\n\t"
-        "ldmia r5!, {r8, r9, r10, r11}\n\t" /* S0 A0 S1 A1 of the first block */
+        "ldmia r5!, {r6, r7, r8, r9, r10, r11}\n\t" /* S0 A0 S1 A1 S2 A2 of the first block */
         "str r5, " FCNN_STATE(RQ) "\n\t"
         "1:\n\t"
-        "ldrd r0, r1, " FCNN_STATE(X) "\n\t" /* x, passes */
-        "ldr r7, " FCNN_STATE(ENTRY) "\n\t"
-        "mov pc, r7\n\t"
-        "2:\n\t" FCNN_STEPS_4 FCNN_STEPS_4 FCNN_STEPS_4
+        "ldrd r0, r1, " FCNN_STATE(X) "\n\t" /* x, entry */
+        "mov pc, r1\n\t"
+        "2:\n\t" FCNN_UNROLLED
         "3:\n\t"
         ".if 3b - 2b != " FCNN_STR(FCNN_UNROLL) " * " FCNN_STR(FCNN_STEP_BYTES) "\n\t"
         ".error \"the unrolled steps are not FCNN_UNROLL * FCNN_STEP_BYTES bytes\"\n\t"
         ".endif\n\t"
-        "subs r1, r1, #1\n\t"
+        "ldr r1, " FCNN_STATE(X_END) "\n\t"
+        "cmp r0, r1\n\t"
         "bne 2b\n\t"
-        "ldr r1, " FCNN_STATE(LONE) "\n\t"
-        "cbz r1, 6f\n\t"
-        "ldr r6, [r0], #4\n\t"
-        "ldrd r2, r3, [r12], #8\n\t"
-        "smlad r8, r2, r6, r8\n\t" "sxtb16 r2, r2\n\t" "smlad r9, r2, r6, r9\n\t"
-        "smlad r10, r3, r6, r10\n\t" "sxtb16 r3, r3\n\t" "smlad r11, r3, r6, r11\n\t"
-        "6:\n\t"
-        "ldm lr, {r1, r5, r6}\n\t" /* out, rq, amin */
-        FCNN_REQUANT_PAIR("r8", "r9") FCNN_REQUANT_PAIR("r10", "r11")
-        "ldmia r5!, {r8, r9, r10, r11}\n\t" /* the next block's starts (or what ends the plan) */
-        "stm lr, {r1, r5}\n\t"
-        "ldr r0, " FCNN_STATE(END) "\n\t"
-        "cmp r1, r0\n\t"
+        "ldr r4, [r0]\n\t" FCNN_BLOCK_WORD("r4")
+        "ldm lr, {r0, r1, r5}\n\t" /* amin, out, rq */
+        FCNN_REQUANT_PAIR("r6", "r7") FCNN_REQUANT_PAIR("r8", "r9") FCNN_REQUANT_PAIR("r10", "r11")
+        "ldmia r5!, {r6, r7, r8, r9, r10, r11}\n\t" /* the next block's starts (or what ends the plan) */
+        "str r1, " FCNN_STATE(OUT) "\n\t"
+        "str r5, " FCNN_STATE(RQ) "\n\t"
+        "ldr r2, " FCNN_STATE(END) "\n\t"
+        "cmp r1, r2\n\t"
         "blo 1b\n\t"
         : "+r"(pw), "+r"(st)
         :
@@ -283,39 +285,37 @@ static const uint32_t *blocks(fcnn_blocks_t *state, const uint32_t *weights)
     return pw;
 }
 
-/* The last row pair, or the last row of an odd row count; rq points at its plan record {S0 A0 ...}. */
-static void last_rows(const fcnn_dense_s8_t *layer, const uint32_t *px, const uint32_t *pw, const int32_t *rq,
-                      uint32_t amin, int16_t *out)
-{
-    const int32_t n_words = (layer->in_dim + 1) >> 1;
-    if (layer->out_dim & 1) {
-        out[0] = requant_one_row(macs_one_row(pw, px, n_words, rq[1]), rq + 2, layer->act_min);
-    } else {
-        fcnn_acc_t acc = {rq[0], rq[1]};
-        macs_one_pair(pw, px, n_words, &acc);
-        requant_one_pair(&acc, rq + 2, amin, out);
-    }
-}
-
 void fcnn_dense_s8_dsp(const fcnn_dense_s8_t *layer, const int16_t *in, int16_t *out)
 {
     const int32_t n_words = (layer->in_dim + 1) >> 1;
-    const int32_t n_blocks = (layer->out_dim + 1) >> 2;
-    int32_t passes = 1;
-    int32_t skipped = FCNN_UNROLL - (n_words >> 1); /* steps the first pass skips */
-    for (; skipped < 0; skipped += FCNN_UNROLL) {
-        ++passes;
-    }
-    fcnn_blocks_t state = {out, layer->requant, ((uint32_t)layer->act_min & 0xFFFFu) * 0x10001u,
-                           (const uint32_t *)(const void *)in, passes, skipped * FCNN_STEP_BYTES, n_words & 1,
-                           out + 4 * n_blocks - 3};
+    const int32_t n_pairs = (layer->out_dim + 1) >> 1;
+    const int32_t n_blocks = n_pairs / FCNN_BLOCK_PAIRS;
+    const uint32_t amin = ((uint32_t)layer->act_min & 0xFFFFu) * 0x10001u;
+    const uint32_t *x = (const uint32_t *)(const void *)in;
     const uint32_t *pw = layer->packed;
+    const int32_t *rq = layer->requant;
     if (n_blocks > 0) {
+        const int32_t n_steps = (n_words | 1) >> 1; /* a block's words are padded to an odd count */
+        int32_t skipped = FCNN_UNROLL - n_steps;    /* the steps the first pass skips (it enters part-way) */
+        while (skipped < 0) {
+            skipped += FCNN_UNROLL;
+        }
+        fcnn_blocks_t state = {amin, out, rq, x, skipped * FCNN_STEP_BYTES, x + 2 * n_steps,
+                               out + 2 * FCNN_BLOCK_PAIRS * n_blocks};
         pw = blocks(&state, pw);
-        state.rq -= 4; /* the loop read the lone pair's first words ahead */
+        rq = state.rq - 2 * FCNN_BLOCK_PAIRS; /* the loop read the next block's starts ahead */
+        out = state.out;
     }
-    if (((layer->out_dim + 1) >> 1) & 1) { /* an odd pair count: a lone last pair */
-        last_rows(layer, state.x, pw, state.rq, state.amin, state.out);
+    /* The pairs after the last block, each {S0 A0} and its rows' constants; the last row of an odd row
+     * count has the zero padding row as its partner, so one SMLAD per word is its whole sum. */
+    for (int32_t p = FCNN_BLOCK_PAIRS * n_blocks; p < n_pairs; ++p, pw += n_words, rq += 8, out += 2) {
+        if (p == n_pairs - 1 && (layer->out_dim & 1)) {
+            out[0] = requant_one_row(macs_one_row(pw, x, n_words, rq[1]), rq + 2, layer->act_min);
+        } else {
+            fcnn_acc_t acc = {rq[0], rq[1]};
+            macs_one_pair(pw, x, n_words, &acc);
+            requant_one_pair(&acc, rq + 2, amin, out);
+        }
     }
 }
 

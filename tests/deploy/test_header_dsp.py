@@ -9,7 +9,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from toolchain.deploy.dsp_layout import dsp_input, dsp_layers
+from toolchain.deploy.dsp_layout import BLOCK_PAIRS, dsp_input, dsp_layers
 from toolchain.deploy.golden import golden_activations, quantize_input, random_qmodel
 from toolchain.deploy.header import emit_header
 
@@ -50,10 +50,11 @@ def requant(acc, mult, r, k, act_min):
 def emulate_layer(d, layer, x: np.ndarray) -> np.ndarray:
     """int16 x' [N, in] -> int16 y - act_min [N, out], walking words and plan as the C kernel does."""
     n, in_dim = x.shape
-    xp = np.zeros((n, in_dim + in_dim % 2), dtype=np.int64)
+    n_words = (in_dim + 1) // 2
+    xp = np.zeros((n, 2 * (n_words | 1)), dtype=np.int64)  # a block's last word may be a padding word
     xp[:, :in_dim] = x
     x_lo, x_hi = xp[:, 0::2], xp[:, 1::2]
-    n_words, n_pairs = x_lo.shape[1], (layer.out_dim + 1) // 2
+    n_pairs, bp = (layer.out_dim + 1) // 2, BLOCK_PAIRS
     words, plan = list(d.words), list(d.plan)
     out = []
 
@@ -64,24 +65,24 @@ def emulate_layer(d, layer, x: np.ndarray) -> np.ndarray:
             a = wrap32(a + lo * x_lo[:, g] + hi * x_hi[:, g])
         return s, a
 
-    for _ in range(n_pairs // 2):
-        s0, a0, s1, a1 = (np.full(n, v, dtype=np.int64) for v in plan[:4])
-        steps = [words[4 * i:4 * i + 4] for i in range(n_words // 2)]
-        tail = words[4 * (n_words // 2):4 * (n_words // 2) + 2 * (n_words % 2)]
-        first = [w for st in steps for w in st[:2]] + tail[:1]
-        second = [w for st in steps for w in st[2:]] + tail[1:]
-        del words[:4 * (n_words // 2) + 2 * (n_words % 2)]
-        s0, a0 = pair_sums(s0, a0, first)
-        s1, a1 = pair_sums(s1, a1, second)
-        rq = np.asarray(plan[4:16]).reshape(4, 3)
-        for s, a, (ra, rb) in ((s0, a0, rq[:2]), (s1, a1, rq[2:])):
-            out += [requant(a, *ra, layer.act_min), requant(wrap32(s - a), *rb, layer.act_min)]
-        del plan[:16]
-    if n_pairs % 2:
+    block_words = bp * (n_words | 1)
+    for _ in range(n_pairs // bp):
+        block, words = words[:block_words], words[block_words:]
+        body = np.asarray(block[:-bp]).reshape(-1, 2, bp)  # step, word of the step, pair
+        for q in range(bp):
+            pair_words = list(body[:, :, q].ravel()) + [block[-bp + q]]
+            s, a = pair_sums(np.full(n, plan[2 * q], np.int64), np.full(n, plan[2 * q + 1], np.int64), pair_words)
+            rq = np.asarray(plan[2 * bp + 6 * q:2 * bp + 6 * q + 6]).reshape(2, 3)
+            out += [requant(a, *rq[0], layer.act_min), requant(wrap32(s - a), *rq[1], layer.act_min)]
+        plan = plan[8 * bp:]
+    for p in range(bp * (n_pairs // bp), n_pairs):
         s, a = pair_sums(np.full(n, plan[0], np.int64), np.full(n, plan[1], np.int64), words[:n_words])
+        words = words[n_words:]
         out.append(requant(a, *plan[2:5], layer.act_min))
-        if layer.out_dim % 2 == 0:
+        if p < n_pairs - 1 or layer.out_dim % 2 == 0:
             out.append(requant(wrap32(s - a), *plan[5:8], layer.act_min))
+            plan = plan[8:]
+    assert not words, "every packed word is read once"
     return np.stack(out, axis=1)[:, :layer.out_dim]
 
 
@@ -105,7 +106,8 @@ def raw_vectors(n: int, seed: int) -> np.ndarray:
 
 
 @pytest.mark.parametrize("seed, dims", [(0, (14, 50, 50, 50, 1)), (3, (14, 7, 6, 5, 3, 1)), (4, (14, 9, 1)),
-                                        (5, (14, 13, 2, 1)), (6, (14, 51, 27, 1)), (7, (14, 1, 1))])
+                                        (5, (14, 13, 2, 1)), (6, (14, 51, 27, 1)), (7, (14, 1, 1)),
+                                        (8, (14, 12, 16, 6, 1)), (9, (14, 8, 10, 12, 1))])
 def test_dsp_layout_arithmetic_equals_golden(seed, dims):
     qmodel = random_qmodel(seed, dims)
     raw = raw_vectors(600, seed)

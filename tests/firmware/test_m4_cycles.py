@@ -60,19 +60,21 @@ def test_hand_counted_kernels(kernels_elf, function, instructions, cycles, flash
 
 @pytest.fixture(scope="module")
 def real_paths(arm, model, tmp_path_factory):
-    """The test model's image: one traced inference of each path and the SysTick count of 256."""
+    """The test model's image: one traced inference of each path and the timed runs."""
     elf = firmware.build_m4_image(model.header, tmp_path_factory.mktemp("m4-cycles"))
     code = disassemble(elf)
     traces = {path: trace_call(elf, fn) for path, fn in (("int8", "fcnn_infer_s8"), ("float", "fcnn_infer_f32"))}
-    return elf, code, traces, firmware.run_m4_image(elf).instructions_per_inference()
+    return elf, code, traces, firmware.run_m4_image(elf)
 
 
 def test_the_trace_is_one_timed_inference(real_paths):
     """Instructions traced from entry to return equal the SysTick-derived count per inference, up to the
-    call's own cost in the timing loop (BL, argument set-up, storing the result: under 8 instructions)."""
-    _, _, traces, systick = real_paths
+    call's own cost in the timing loop (BL, argument set-up, storing the result: under 8 instructions) and
+    the SysTick count's resolution (two counts of whole 40-instruction ticks over the runs)."""
+    _, _, traces, run = real_paths
+    systick, resolution = run.instructions_per_inference(), 2 * firmware.INSTRUCTIONS_PER_TICK / run.runs
     for path, trace in traces.items():
-        assert 0 <= systick[path] - len(trace) < 8, (path, systick[path], len(trace))
+        assert -resolution <= systick[path] - len(trace) < 8, (path, systick[path], len(trace))
 
 
 def test_real_paths_cost_cycles_reproducibly_and_flash_costs_more(real_paths):

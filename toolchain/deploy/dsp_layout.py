@@ -4,8 +4,8 @@ In: a `QuantizedModel`. Out: per layer a `DspLayer` (`dsp_layers`), the packed w
 order the kernel reads them and its plan of accumulator starts and requantization constants, and the
 input quantization's DSP form (`dsp_input`); or why a model falls outside the kernel's bounds (the
 header then lays the model out plainly). The layout (fcnn_types.h, firmware_model/src/fcnn_dense_s8.c):
-row pairs packed as int16 lanes 256 * w[2p+1][i] + w[2p][i], the words of two pairs interleaved, the
-input offset folded into the bias, requantization constants for SMMLA. `toolchain.deploy.header` writes
+row pairs packed as int16 lanes 256 * w[2p+1][i] + w[2p][i], the words of three pairs (a block)
+interleaved, the input offset folded into the bias, requantization constants for SMMLA. `toolchain.deploy.header` writes
 these numbers out; the tests emulate the kernel on them in numpy.
 """
 
@@ -39,18 +39,22 @@ def _pair_words(weights: np.ndarray) -> np.ndarray:
     return lanes[:, 0::2] | (lanes[:, 1::2] << 16)
 
 
+BLOCK_PAIRS = 3  # row pairs per block of the kernel's unrolled loop (six accumulators)
+
+
 def _kernel_order(pairs: np.ndarray) -> np.ndarray:
-    """Pairs of row pairs share each input load: per step of two input words, [p0 g, p0 g+1, p1 g, p1 g+1];
-    an odd last input word [p0 g, p1 g]; a last lone pair in input order."""
+    """Per block of three pairs, the input words padded to an odd count with a zero word: per step of two
+    words g, g+1 [p0 g, p1 g, p2 g, p0 g+1, p1 g+1, p2 g+1], then the last word [p0, p1, p2]; the pairs
+    after the last block each in input order (unpadded)."""
     n_pairs, n_words = pairs.shape
+    padded = np.zeros((n_pairs, n_words | 1), dtype=np.uint32)
+    padded[:, :n_words] = pairs
+    n_blocks = n_pairs // BLOCK_PAIRS
     chunks = []
-    for p in range(0, n_pairs - 1, 2):
-        body = pairs[p:p + 2, : n_words - n_words % 2].reshape(2, -1, 2).transpose(1, 0, 2).ravel()
-        chunks.append(body)
-        if n_words % 2:
-            chunks.append(pairs[p:p + 2, -1])
-    if n_pairs % 2:
-        chunks.append(pairs[-1])
+    for p in range(0, BLOCK_PAIRS * n_blocks, BLOCK_PAIRS):
+        block = padded[p:p + BLOCK_PAIRS]
+        chunks += [block[:, :-1].reshape(BLOCK_PAIRS, -1, 2).transpose(1, 2, 0).ravel(), block[:, -1]]
+    chunks += list(pairs[BLOCK_PAIRS * n_blocks:])
     return np.concatenate(chunks).astype(np.uint32)
 
 
@@ -97,17 +101,21 @@ def dsp_layer(layer: QuantizedDense, in_offset: int, x_max: int) -> DspLayer:
 
 
 def _plan(pair_init: np.ndarray, requant: np.ndarray, odd_rows: bool) -> np.ndarray:
-    """The stream the kernel walks: per block of two pairs {S0 A0 S1 A1} then {mult, r, k} of its four rows,
-    then a lone pair as {S0 A0} and its two rows (one with an odd row count); four zero words end a stream
-    without a lone pair (the block loop reads the next block's first four words ahead)."""
+    """The stream the kernel walks: per block of three pairs {S0 A0 S1 A1 S2 A2} then {mult, r, k} of its
+    six rows; then each pair after the last block as {S0 A0} and its two rows (one if the other is the
+    padding row of an odd row count); zero words follow until six words come after the last block (the
+    block loop reads the next block's starts ahead)."""
     n_pairs, chunks = len(pair_init), []
-    for p in range(0, n_pairs - 1, 2):
-        chunks += [pair_init[p:p + 2].ravel(), requant[2 * p:2 * p + 4].ravel()]
-    if n_pairs % 2:
-        last_rows = requant[-2:-1] if odd_rows else requant[-2:]  # the padding row needs no constants
-        chunks.append(np.concatenate([pair_init[-1], last_rows.ravel()]))
-    else:
-        chunks.append(np.zeros(4, np.int64))
+    n_blocks = n_pairs // BLOCK_PAIRS
+    for p in range(0, BLOCK_PAIRS * n_blocks, BLOCK_PAIRS):
+        chunks += [pair_init[p:p + BLOCK_PAIRS].ravel(), requant[2 * p:2 * p + 2 * BLOCK_PAIRS].ravel()]
+    after = 0
+    for p in range(BLOCK_PAIRS * n_blocks, n_pairs):
+        rows = requant[2 * p:2 * p + (1 if odd_rows and p == n_pairs - 1 else 2)]
+        chunks.append(np.concatenate([pair_init[p], rows.ravel()]))
+        after += len(chunks[-1])
+    if n_blocks and after < 2 * BLOCK_PAIRS:
+        chunks.append(np.zeros(2 * BLOCK_PAIRS - after, np.int64))
     return np.concatenate(chunks)
 
 
