@@ -11,7 +11,7 @@ import pytest
 from firmware_model import ROOT as FIRMWARE_ROOT
 from toolchain.deploy import firmware
 from toolchain.deploy.m4_timing import FLASH_168MHZ, ZERO_WAIT, MemoryModel, disassemble, estimate
-from toolchain.deploy.m4_trace import trace_call
+from toolchain.deploy.m4_trace import function_spans, trace_call
 
 
 @pytest.fixture(scope="module")
@@ -116,3 +116,12 @@ def test_weights_in_ram_take_the_flash_wait_states_away_and_keep_the_bits(arm, m
         assert cyc["flash_5ws"] < 1.05 * cyc["zero_wait"]  # only code constants do
     assert in_ram["flash_bytes"]["int8"] == default["flash_bytes"]["int8"]  # initial values stay in flash
     assert in_ram["ram_bytes"]["int8"] > default["ram_bytes"]["int8"] + 5750  # the int8 weights are in RAM
+
+
+def test_cycles_by_function_add_up_to_the_call(real_paths):
+    elf, code, traces, _ = real_paths
+    est = estimate(traces["int8"], code, ZERO_WAIT)
+    by_function = est.by_function(function_spans(elf))
+    assert sum(by_function.values()) == est.cycles
+    assert not [name for name in by_function if name.startswith("0x")], by_function  # every address in a function
+    assert "fcnn_infer_s8" in by_function and next(iter(by_function)).startswith("fcnn_dense_s8")

@@ -8,7 +8,7 @@ instructions a tick, so the counts are deterministic) and returns
      "flash_bytes": {"int8": n, "float": n, "total": n, "image_text": n},
      "ram_bytes": {"int8": n, "float": n, "static": n, "stack_int8": n, "stack_float": n},
      "cycles_per_inference": {"int8": {"zero_wait": n, "flash_5ws": n}, "float": {...}},
-     "cycles": {"int8": {...}, "float": {...}},   # per memory model: us at 168 MHz, cycles per MAC, top 10
+     "cycles": {"int8": {...}, "float": {...}},   # per memory model: us, cycles per MAC, top 10, by function
      "goals": {...}, "meets_goals": {...}, "model_hash": ..., "extra_cflags": [...],
      "int8_layout": "dsp" | "plain"}
 
@@ -37,7 +37,7 @@ from pathlib import Path
 
 from toolchain.deploy import firmware
 from toolchain.deploy.m4_timing import FLASH_168MHZ, ZERO_WAIT, disassemble, estimate
-from toolchain.deploy.m4_trace import trace_call
+from toolchain.deploy.m4_trace import function_spans, trace_call
 from toolchain.errors import ToolchainError
 
 GOALS = {"int8_instructions": 7000, "float_instructions": 13000, "flash_bytes": 10 * 1024, "ram_bytes": 512,
@@ -127,8 +127,9 @@ def _dsp_layout(header: Path, extra_cflags: Sequence[str]) -> bool:
 
 def m4_cycles(elf: Path, n_macs: int, cpu_hz: float = CPU_HZ) -> dict[str, dict]:
     """Per path: the traced instruction count and, per memory model, cycles, us at `cpu_hz`, cycles per MAC,
-    data words read from flash and the ten mnemonics that cost the most."""
+    data words read from flash, the ten mnemonics that cost the most and the cycles per function."""
     code = disassemble(elf)
+    spans = function_spans(elf)
     out: dict[str, dict] = {}
     for path, function in ENTRY_POINTS.items():
         trace = trace_call(elf, function)
@@ -137,7 +138,8 @@ def m4_cycles(elf: Path, n_macs: int, cpu_hz: float = CPU_HZ) -> dict[str, dict]
             est = estimate(trace, code, memory)
             out[path][key] = {"cycles": est.cycles, "us": round(est.cycles / cpu_hz * 1e6, 2), "cpu_hz": cpu_hz,
                               "cycles_per_mac": round(est.cycles / n_macs, 3), "flash_words": est.flash_beats,
-                              "memory": memory.name, "top10": est.to_dict()["top10"]}
+                              "memory": memory.name, "top10": est.to_dict()["top10"],
+                              "by_function": est.by_function(spans)}
     return out
 
 

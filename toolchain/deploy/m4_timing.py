@@ -29,6 +29,7 @@ manages to speculate the address early". The rules this model applies where the 
 
 from __future__ import annotations
 
+import bisect
 import functools
 import re
 import shutil
@@ -102,10 +103,22 @@ class CycleEstimate:
     by_mnemonic: Counter = field(default_factory=Counter)      # cycles per base mnemonic
     count_by_mnemonic: Counter = field(default_factory=Counter)
     flash_beats: int = 0                                        # data words read from flash
+    by_address: Counter = field(default_factory=Counter)        # cycles per instruction address
 
     def top(self, n: int = 10) -> list[tuple[str, int, int]]:
         """(mnemonic, cycles, executions) of the n mnemonics that cost the most."""
         return [(m, c, self.count_by_mnemonic[m]) for m, c in self.by_mnemonic.most_common(n)]
+
+    def by_function(self, spans: list[tuple[int, int, str]]) -> dict[str, int]:
+        """Cycles per function, from `m4_trace.function_spans` of the image (inlined code counts for the
+        function it was inlined into), most first."""
+        out: Counter = Counter()
+        starts = [start for start, _, _ in spans]
+        for address, cycles in self.by_address.items():
+            k = bisect.bisect_right(starts, address) - 1
+            inside = k >= 0 and address < spans[k][0] + spans[k][1]
+            out[spans[k][2] if inside else f"0x{address:x}"] += cycles
+        return dict(out.most_common())
 
     def to_dict(self) -> dict:
         return {"function": self.function, "memory": self.memory.name,
@@ -249,6 +262,7 @@ def estimate(trace: CallTrace, code: Mapping[int, Instruction], memory: MemoryMo
                 est.flash_beats += beats
         est.cycles += cycles
         est.by_mnemonic[base] += cycles
+        est.by_address[pc] += cycles
         est.count_by_mnemonic[base] += 1
         prev = ins
         prev_load_dest = _destination(ins) if base in _SINGLE_LOADS else None

@@ -105,15 +105,25 @@ def _expand(packet: str) -> str:
     return "".join(out)
 
 
-def symbol_address(elf: Path, name: str) -> int:
+def _symbols(elf: Path, *flags: str) -> list[list[str]]:
     nm = shutil.which("arm-none-eabi-nm")
     if nm is None:
         raise ToolchainError("arm-none-eabi-nm not found (apt-get install binutils-arm-none-eabi)")
-    for line in subprocess.run([nm, str(elf)], capture_output=True, text=True, check=True).stdout.splitlines():
-        parts = line.split()
+    out = subprocess.run([nm, *flags, str(elf)], capture_output=True, text=True, check=True).stdout
+    return [line.split() for line in out.splitlines()]
+
+
+def symbol_address(elf: Path, name: str) -> int:
+    for parts in _symbols(elf):
         if len(parts) == 3 and parts[2] == name:
             return int(parts[0], 16) & ~1
     raise ToolchainError(f"{elf}: no symbol {name}")
+
+
+def function_spans(elf: Path) -> list[tuple[int, int, str]]:
+    """(start, bytes, name) of every function of the image that has a size, by address."""
+    return sorted((int(p[0], 16) & ~1, int(p[1], 16), p[3]) for p in _symbols(elf, "-S")
+                  if len(p) == 4 and p[2] in ("t", "T"))
 
 
 @contextlib.contextmanager
