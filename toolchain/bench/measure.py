@@ -126,7 +126,7 @@ def bus_figures(ref: Reference, built: _Built, m4_cycles: float) -> dict[str, di
         figures[f"bus.virtual_latency_ns.{plan}"] = _figure(
             "exact", check.latency_ns.astype(int).tolist(),
             f"sensor-to-command latency of every sample [ns], {plan} frames, virtual clock at 1 kHz on the DBC's "
-            "bitrates, c int8 backend, node time from the Cortex-M4 instruction count")
+            "bitrates, c int8 backend, node time from the Cortex-M4 cycle count")
     return figures
 
 
