@@ -19,7 +19,7 @@ from __future__ import annotations
 import json
 import math
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -48,11 +48,14 @@ from toolchain.training.figures import write_figures
 from toolchain.training.forward import forward_selection, forward_summary
 from toolchain.training.split import DEFAULT_BLOCK_S, DEFAULT_VAL_FRACTION, SplitRule
 from toolchain.training.summary import summary_markdown
+from toolchain.training.tcn import TCNConfig, history_index
+from toolchain.training.tcn_batched import TrainedTCN, train_tcn_models
 from toolchain.training.trainer import TrainConfig, TrainedModel
 
 REFERENCE_CONDITION = "cyclic"  # the paper reports RMSE reductions against the cyclic-task models
 RESULTS_JSON, RESULTS_CSV, SUMMARY_MD = "results.json", "results.csv", "summary.md"
 QUICK_EPOCHS, QUICK_PATIENCE, QUICK_MAX_TRAIN_ROWS = 8, 3, 3000
+MODELS = ("fcnn", "tcn")
 
 
 @dataclass
@@ -70,10 +73,18 @@ class StudyConfig:
     min_cyclic_trial_share: float = 0.5  # the paper's subject rule (toolchain.data.subjects); 0 = every subject
     baselines: tuple[str, ...] = ()  # "random:N[:mix]", "transfer", "forward", "curve" (see baselines.py)
     alpha: float = 0.05             # significance level of the ANOVA and the corrected pairwise tests
+    model: str = "fcnn"             # "fcnn" (the paper's) or "tcn" (tcn.py, shaped by `tcn`)
+    tcn: TCNConfig = field(default_factory=TCNConfig)
 
     def __post_init__(self) -> None:
         if isinstance(self.train, dict):
             self.train = from_mapping(TrainConfig, self.train, source="study config [train]")
+        if isinstance(self.tcn, dict):
+            self.tcn = from_mapping(TCNConfig, self.tcn, source="study config [tcn]")
+        if self.model not in MODELS:
+            raise ToolchainError(f"study config: model must be one of {', '.join(MODELS)}, got {self.model!r}")
+        if self.model == "tcn" and self.baselines:
+            raise ToolchainError("study config: the baselines train FCNNs; run them with model = \"fcnn\"")
         if int(self.folds) < 0 or int(self.max_train_rows) < 0 or int(self.models_per_task) < 0:
             raise ToolchainError(f"study config: folds, max_train_rows and models_per_task must be >= 0, got "
                                  f"{self.folds}, {self.max_train_rows} and {self.models_per_task}")
@@ -106,6 +117,7 @@ class StudyPlan:
     jobs: list[ModelJob]                # fold-major: jobs[f * len(conditions) + c]
     dropped_subjects: list[DroppedSubject] = field(default_factory=list)  # out of the analysis as a whole
     curve_conditions: dict[int, str] = field(default_factory=dict)  # curve baseline: k -> condition trained
+    _history: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
 
     @property
     def conditions(self) -> tuple[str, ...]:
@@ -119,6 +131,20 @@ class StudyPlan:
     def xy(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         rows = self.pool.iloc[idx]
         return rows[list(INPUT_COLUMNS)].to_numpy(np.float64), rows[TARGET_COLUMN].to_numpy(np.float64)
+
+    def inputs(self, idx: np.ndarray, window: int) -> np.ndarray:
+        """The model inputs of rows `idx`: samples [N, 14] (window 1), else windows [N, window, 14]
+        (`tcn.history_index`: the same trial and side, in time order)."""
+        x = self.pool[list(INPUT_COLUMNS)].to_numpy(np.float64)
+        if window == 1:
+            return x[idx]
+        return x[self.history(window)[idx]]
+
+    def history(self, window: int) -> np.ndarray:
+        """Every pool row's window of `window` rows (computed once per window length)."""
+        if window not in self._history:
+            self._history[window] = history_index(self.pool, window)
+        return self._history[window]
 
 
 def plan_study(dataset: Any, optimized_tasks: list[str], config: StudyConfig,
@@ -241,18 +267,19 @@ def _stderr(line: str) -> None:
     print(f"[study] {line}", file=sys.stderr, flush=True)
 
 
-def evaluate(plan: StudyPlan, models: list[TrainedModel], conditions: tuple[str, ...] | None = None
-             ) -> tuple[pd.DataFrame, dict]:
+def evaluate(plan: StudyPlan, models: Sequence[TrainedModel | TrainedTCN],
+             conditions: tuple[str, ...] | None = None) -> tuple[pd.DataFrame, dict]:
     """RMSE and R² of every model on its left-out subject: over all study tasks and per task. `models` are
     fold-major over `conditions` (default: the plan's)."""
     conditions = plan.conditions if conditions is None else conditions
     records, estimates = [], {}
     pool_tasks = plan.pool["task"].astype(str).to_numpy()  # once, not per fold: the pool has every subject
     for fold, subject in enumerate(plan.subjects):
-        x, y = plan.xy(plan.test_idx[fold])
+        _, y = plan.xy(plan.test_idx[fold])
         tasks = pool_tasks[plan.test_idx[fold]]
         for c, condition in enumerate(conditions):
-            pred = models[fold * len(conditions) + c].predict(x)
+            model = models[fold * len(conditions) + c]
+            pred = model.predict(plan.inputs(plan.test_idx[fold], getattr(model, "window", 1)))
             estimates[(condition, subject)] = pred
             records.append({"condition": condition, "subject": subject, "task": "", "n": len(y),
                             "rmse": stats.rmse(y, pred), "r2": stats.r2(y, pred)})
@@ -281,12 +308,19 @@ def run_study(dataset: Any, optimized_tasks: list[str], config: StudyConfig | No
                  f"{max(len(j.train_idx) for j in plan.jobs):,}")
     pool_x = plan.pool[list(INPUT_COLUMNS)].to_numpy(np.float64)
     pool_y = plan.pool[TARGET_COLUMN].to_numpy(np.float64)
-    models = train_models(pool_x, pool_y, plan.jobs, config.train, engine, config.models_per_task, progress)
+    models: list[TrainedModel | TrainedTCN] = []
+    if config.model == "tcn":
+        if engine is not None and engine.name != "local":
+            raise ToolchainError(f"study: the TCN trains in this process only, not on --engine {engine.name}")
+        if progress:
+            progress(f"TCN: {config.tcn.window}-sample window (receptive field), channels {config.tcn.channels}, "
+                     f"kernel {config.tcn.kernel}, dilations {list(config.tcn.dilations)}")
+        models += train_tcn_models(pool_x, pool_y, plan.history(config.tcn.window), plan.jobs, config.train,
+                                   config.tcn, progress)
+    else:
+        models += train_models(pool_x, pool_y, plan.jobs, config.train, engine, config.models_per_task, progress)
     metrics, estimates = evaluate(plan, models)
-    training = [{"model": j.name, "train_rows": int(len(j.train_idx)), "val_rows": int(len(j.val_idx)),
-                 "seed": j.seed, "best_epoch": m.best_epoch, "epochs_run": len(m.history["val_loss"]),
-                 "stopped_early": m.stopped_early, "best_val_mse": stats.finite_or_none(m.best_val_loss)}
-                for j, m in zip(plan.jobs, models)]
+    training = [_training_record(j, m) for j, m in zip(plan.jobs, models)]
     result = StudyResult(config=config, plan=plan, metrics=metrics, estimates=estimates, training=training,
                          fingerprint=getattr(dataset, "fingerprint", None))
     per_fold_rmse = {c: result.per_fold(c, "rmse") for c in CONDITIONS}
@@ -301,6 +335,12 @@ def run_study(dataset: Any, optimized_tasks: list[str], config: StudyConfig | No
             r, q = stats.mean_sd(per_fold_rmse[c]), stats.mean_sd(result.per_fold(c, "r2"))
             progress(f"{c:>9}: RMSE {_fmt(r)} Nm/kg, R² {_fmt(q)}")
     return result
+
+
+def _training_record(job: ModelJob, model: TrainedModel | TrainedTCN) -> dict[str, Any]:
+    return {"model": job.name, "train_rows": int(len(job.train_idx)), "val_rows": int(len(job.val_idx)),
+            "seed": job.seed, "best_epoch": model.best_epoch, "epochs_run": len(model.history["val_loss"]),
+            "stopped_early": model.stopped_early, "best_val_mse": stats.finite_or_none(model.best_val_loss)}
 
 
 def _add_baselines(result: StudyResult, pool_x: np.ndarray, pool_y: np.ndarray, engine: Engine | None,
