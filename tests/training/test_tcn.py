@@ -175,10 +175,12 @@ def test_a_stopped_model_keeps_its_best_epoch(pool):
     assert model.best_epoch == int(np.argmin(model.history["val_loss"])) + 1
 
 
-def test_a_loso_study_with_the_tcn(small_study_dataset):
+def test_a_loso_study_with_the_tcn(small_study_dataset, tmp_path):
     config = StudyConfig(train=TrainConfig(epochs=2, patience=2), max_train_rows=400, folds=2, model="tcn",
                          tcn=SMALL)
     result = run_study(small_study_dataset, ["normal_walk", "stairs_up"], config, progress=None)
+    result.write(tmp_path)
+    assert "Model: a causal TCN over the last 8 samples (4 channels" in (tmp_path / "summary.md").read_text()
     doc = result.to_json()
     assert doc["config"]["model"] == "tcn" and doc["config"]["tcn"]["dilations"] == [1, 2, 4]
     for condition in ("all", "optimized", "cyclic"):

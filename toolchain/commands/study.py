@@ -24,9 +24,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "study",
         help="leave-one-subject-out study: all vs optimized vs cyclic tasks, with statistics and figures",
-        description="Train one FCNN per left-out subject and training condition (all 20 study tasks, the "
-                    "optimized set, the 8 cyclic tasks), all in one batched network; test on every study "
-                    "task of the left-out subject; ANOVA and Bonferroni-corrected paired t-tests. "
+        description="Train one model per left-out subject and training condition (all 20 study tasks, the "
+                    "optimized set, the 8 cyclic tasks), all in one batched network: the paper's FCNN, or "
+                    "with [study] model = \"tcn\" a causal TCN over the last samples ([study.tcn]); test on "
+                    "every study task of the left-out subject; ANOVA and Bonferroni-corrected paired t-tests. "
                     "Writes OUT/study/.",
     )
     parser.add_argument("--data", type=Path, default=None,

@@ -19,10 +19,20 @@ def _p(p: float | None) -> str:
     return "n/a" if p is None else f"{p:.3g}"
 
 
+def _model(config: dict[str, Any]) -> str:
+    if config.get("model", "fcnn") != "tcn":
+        return "the paper's FCNN (14 -> 3 x 50 -> 1)"
+    tcn = config["tcn"]
+    window = 1 + (tcn["kernel"] - 1) * sum(tcn["dilations"])
+    return (f"a causal TCN over the last {window} samples ({tcn['channels']} channels, kernel {tcn['kernel']}, "
+            f"dilations {', '.join(str(d) for d in tcn['dilations'])}); the paper's figures are an FCNN's")
+
+
 def summary_markdown(doc: dict[str, Any], figures: list[str]) -> str:
     conds = doc["conditions"]
     lines = [
         "# Leave-one-subject-out study", "",
+        f"Model: {_model(doc.get('config', {}))}. "
         f"{len(doc['subjects'])} folds (left-out subjects: {', '.join(doc['subjects'])}). "
         f"Split: {doc['split']}. Test: every study task of the left-out subject."
         + "".join(f" Dropped from the analysis: {d['subject']} ({d['reason']})."
