@@ -103,7 +103,7 @@ def pool():
     rng = np.random.default_rng(4)
     x = rng.normal(size=(len(table), N_INPUTS)) * rng.uniform(0.5, 3.0, N_INPUTS) + rng.normal(size=N_INPUTS)
     y = np.tanh(x[:, 0]) + 0.3 * x[:, 1] * x[:, 2]
-    return x, y, history_index(table, SMALL.window)
+    return x, y, history_index(table, SMALL.window), table
 
 
 def jobs_of(n_rows: int, sizes: list[int]) -> list[ModelJob]:
@@ -118,28 +118,35 @@ def jobs_of(n_rows: int, sizes: list[int]) -> list[ModelJob]:
 F64 = TrainConfig(epochs=3, patience=5, batch_size=16, dtype="float64")
 
 
-def test_models_trained_together_equal_models_trained_alone(pool):
+DILATED = TCNConfig(channels=4, kernel=3, dilations=(1, 2))  # window 7, not a tree: grouped convolutions
+
+
+@pytest.mark.parametrize("config", [SMALL, DILATED])
+def test_models_trained_together_equal_models_trained_alone(pool, config):
     """Different row counts (so different steps per epoch): each model of the group is the model it would
     be on its own."""
-    x, y, hist = pool
+    x, y, _, _ = pool
+    hist = history_index(pool[3], config.window)
     jobs = jobs_of(len(x), [200, 150, 77])
-    together = train_tcn_models(x, y, hist, jobs, F64, SMALL)
+    together = train_tcn_models(x, y, hist, jobs, F64, config)
     for job, model in zip(jobs, together):
-        alone = train_tcn_models(x, y, hist, [job], F64, SMALL)[0]
+        alone = train_tcn_models(x, y, hist, [job], F64, config)[0]
         for a, b in zip(model.model.parameters(), alone.model.parameters()):
             np.testing.assert_allclose(a.detach().numpy(), b.detach().numpy(), rtol=1e-10, atol=1e-12)
         assert model.history["val_loss"] == pytest.approx(alone.history["val_loss"], rel=1e-10)
 
 
-def test_one_model_follows_torch_adam_on_the_trainers_batches(pool):
+@pytest.mark.parametrize("config", [SMALL, DILATED])
+def test_one_model_follows_torch_adam_on_the_trainers_batches(pool, config):
     """The protocol written out with torch.optim.Adam and nn.Conv1d: the same seed streams, the same
     batches (every training row once per epoch), the same best epoch's weights."""
-    x, y, hist = pool
+    x, y, _, _ = pool
+    hist = history_index(pool[3], config.window)
     job = jobs_of(len(x), [130])[0]
-    got = train_tcn_models(x, y, hist, [job], F64, SMALL)[0]
+    got = train_tcn_models(x, y, hist, [job], F64, config)[0]
 
     init_seed, order_seed, _ = model_seeds(job.seed)
-    model = init_tcn(init_seed, SMALL, torch.float64)
+    model = init_tcn(init_seed, config, torch.float64)
     std = Standardizer.fit(x[job.train_idx])
     xs = torch.from_numpy(std.transform(x, np.float64))
     yt = torch.from_numpy(y)
@@ -167,7 +174,7 @@ def test_one_model_follows_torch_adam_on_the_trainers_batches(pool):
 
 
 def test_a_stopped_model_keeps_its_best_epoch(pool):
-    x, y, hist = pool
+    x, y, hist, _ = pool
     cfg = TrainConfig(epochs=30, patience=1, batch_size=16, lr=0.05, dtype="float64")  # noisy: stops early
     model = train_tcn_models(x, y, hist, jobs_of(len(x), [200]), cfg, SMALL)[0]
     assert model.stopped_early and len(model.history["val_loss"]) < 30

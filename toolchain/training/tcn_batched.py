@@ -86,15 +86,35 @@ class _Stacked:
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x [M, B, W, 14] standardized -> outputs [M, B]."""
+        last = self._tree(x) if self.config.is_tree else self._grouped(x)  # [M, B, C]
+        head_w, head_b = self.params[-2], self.params[-1]  # [M, 1, C], [M, 1]
+        return torch.baddbmm(head_b.unsqueeze(2), head_w, last.transpose(1, 2))[:, 0, :]
+
+    def _tree(self, x: torch.Tensor) -> torch.Tensor:
+        """A stride-k layer is a matmul per model: each output position takes k consecutive positions,
+        [M, B * L / k, k * C_in] x [M, k * C_in, C_out] (the Conv1d weight [C_out, C_in, k] laid out as
+        (tap, channel) rows), one torch.bmm per layer instead of a grouped convolution."""
+        m, b, length, c = x.shape
+        h = x
+        for i in range(len(self.config.dilations)):
+            weight, bias = self.params[2 * i], self.params[2 * i + 1]
+            k = weight.shape[-1]
+            length //= k
+            w = weight.permute(0, 3, 2, 1).reshape(m, k * c, -1)
+            h = torch.baddbmm(bias.unsqueeze(1), h.reshape(m, b * length, k * c), w).relu()
+            c = w.shape[-1]
+            h = h.reshape(m, b, length, c)
+        return h[:, :, -1, :]
+
+    def _grouped(self, x: torch.Tensor) -> torch.Tensor:
+        """The dilated convolutions of all models as grouped Conv1d over [B, M * channels, time]."""
         m, b, w, _ = x.shape
         h = x.permute(1, 0, 3, 2).reshape(b, m * N_INPUTS, w)
         cfg = self.config
         for i, d in enumerate(cfg.dilations):
             weight, bias = self.params[2 * i], self.params[2 * i + 1]
             h = F.relu(causal_conv(h, weight.reshape(-1, *weight.shape[2:]), bias.reshape(-1), cfg, d, groups=m))
-        last = h[:, :, -1].reshape(b, m, cfg.channels)
-        head_w, head_b = self.params[-2], self.params[-1]  # [M, 1, C], [M, 1]
-        return (torch.einsum("bmc,mc->mb", last, head_w[:, 0, :]) + head_b).contiguous()
+        return h[:, :, -1].reshape(b, m, cfg.channels).transpose(0, 1)
 
     def model(self, k: int) -> TCN:
         out = TCN(self.config).to(self.params[0].dtype)
