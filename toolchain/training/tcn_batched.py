@@ -182,18 +182,15 @@ def train_tcn_models(pool_x: np.ndarray, pool_y: np.ndarray, history: np.ndarray
         loss_sums = np.zeros(n)
         for step in range(int(n_steps[alive].max())):
             active_np = alive & (step < n_steps)
-            windows, targets, weights = [], [], []
+            batch = np.empty((n, config.batch_size), dtype=np.int64)
+            weights = np.zeros((n, config.batch_size))
             for k, (job, (rows, sizes)) in enumerate(zip(jobs, epochs)):
-                use = step < n_steps[k]
-                batch = torch.from_numpy(job.train_idx[rows[min(step, n_steps[k] - 1)]])
-                windows.append(source.windows(k, batch))
-                targets.append(source.y[batch])
-                valid = torch.zeros(config.batch_size, dtype=dtype)
-                if use and active_np[k]:
-                    valid[: int(sizes[step])] = 1.0 / int(sizes[step])
-                weights.append(valid)
-            pred = stacked.forward(torch.stack(windows))
-            per_row = (pred - torch.stack(targets)) ** 2 * torch.stack(weights)
+                batch[k] = job.train_idx[rows[min(step, n_steps[k] - 1)]]  # an idle model repeats a batch
+                if active_np[k]:
+                    weights[k, : int(sizes[step])] = 1.0 / int(sizes[step])
+            rows_t = torch.from_numpy(batch)
+            pred = stacked.forward(source.batch(rows_t))
+            per_row = (pred - source.y[rows_t]) ** 2 * torch.from_numpy(weights).to(dtype)
             loss = per_row.sum()
             for p in stacked.params:
                 p.grad = None
@@ -234,13 +231,18 @@ class _Windows:
         self.x = torch.from_numpy(np.require(pool_x, np.float64, ["W"]))  # torch wants a writable array
         self.y = torch.from_numpy(np.require(pool_y, np.float64, ["W"])).to(dtype)
         self.history = torch.from_numpy(history)
-        self.mean = [torch.from_numpy(s.mean) for s in standardizers]
-        self.std = [torch.from_numpy(s.std) for s in standardizers]
+        self.mean = torch.from_numpy(np.stack([s.mean for s in standardizers]))  # [M, 14]
+        self.std = torch.from_numpy(np.stack([s.std for s in standardizers]))
         self.dtype = dtype
 
     def windows(self, k: int, rows: torch.Tensor) -> torch.Tensor:
         """[len(rows), W, 14] for model k."""
         return ((self.x[self.history[rows]] - self.mean[k]) / self.std[k]).to(self.dtype)
+
+    def batch(self, rows: torch.Tensor) -> torch.Tensor:
+        """[M, B, W, 14] for rows [M, B], model k's rows standardized by model k."""
+        scale = (slice(None), None, None, slice(None))
+        return ((self.x[self.history[rows]] - self.mean[scale]) / self.std[scale]).to(self.dtype)
 
 
 def _validation_mse(stacked: _Stacked, source: _Windows, jobs: list[ModelJob], alive: np.ndarray) -> np.ndarray:
