@@ -1,7 +1,8 @@
-"""FCNN training and the leave-one-subject-out study.
+"""FCNN training and the leave-one-subject-out study (of the FCNN, or of a causal TCN: `tcn.py`).
 
 Public entries: `train_model` (one FCNN, `trainer.py`), `run_study` (all LOSO folds x conditions
-trained as one batched network, `study.py`) and, for the deployment model, `deployment_split` and
+trained as one batched network, `study.py`; `StudyConfig.model` picks the FCNN or the TCN,
+`tcn_batched.py`) and, for the deployment model, `deployment_split` and
 `train_deployment_model` (`deployment.py`). `split_train_val` is the block-wise train/validation split
 they all use.
 """
