@@ -49,7 +49,7 @@ def test_a_window_is_the_rows_of_its_own_trial_and_side_back_in_time():
 
 def test_the_receptive_field_is_the_window():
     assert SMALL.window == 1 + 1 * (1 + 2 + 4) == 8
-    assert TCNConfig().window == 32
+    assert TCNConfig().window == 64
     assert TCNConfig(kernel=3, dilations=(1, 2, 4, 8)).window == 31
     with pytest.raises(ToolchainError, match="kernel >= 2"):
         TCNConfig(kernel=1)

@@ -35,7 +35,7 @@ class TCNConfig:
 
     channels: int = 16
     kernel: int = 2
-    dilations: tuple[int, ...] = (1, 2, 4, 8, 16)
+    dilations: tuple[int, ...] = (1, 2, 4, 8, 16, 32)
 
     def __post_init__(self) -> None:
         self.dilations = tuple(int(d) for d in self.dilations)
