@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from toolchain.deploy.fold import FoldedModel
+from toolchain.deploy.fold import FoldedLayer, FoldedModel
 from toolchain.deploy.golden import INT32_MAX
 from toolchain.deploy.qmodel import QuantizedDense, QuantizedModel
 from toolchain.errors import ToolchainError
@@ -112,16 +112,24 @@ def quantize(
     scaling = scaling if scaling is not None else default_scaling()
     # Calibrate on what the firmware sees: the inputs after their round trip through CAN counts.
     x = scaling.round_trip(x)
-    acts = folded.activations(x)
-    params = [asymmetric_params(*tensor_range(t, method, percentile)) for t in acts]
+    return quantize_stack(folded.layers, folded.mean, folded.std, folded.activations(x), scaling,
+                          method=method, percentile=percentile)
+
+
+def quantize_stack(folded_layers: tuple[FoldedLayer, ...], mean: np.ndarray, std: np.ndarray,
+                   activations: list[np.ndarray], scaling: InputScaling, *, method: str = "minmax",
+                   percentile: float = 99.99) -> QuantizedModel:
+    """The scheme on a stack of dense layers whose calibration tensors are given: `activations[0]` the
+    standardized inputs, `activations[k + 1]` layer k's outputs (any number of rows each)."""
+    params = [asymmetric_params(*tensor_range(t, method, percentile)) for t in activations]
 
     s0, z0 = params[0].scale, params[0].zero_point
-    a = scaling.scale / (folded.std * s0)
-    b = (scaling.offset - folded.mean) / (folded.std * s0)
+    a = scaling.scale / (std * s0)
+    b = (scaling.offset - mean) / (std * s0)
     in_mult, in_bias, in_shift = _input_quant(a, b + z0)
 
     layers = []
-    for k, layer in enumerate(folded.layers):
+    for k, layer in enumerate(folded_layers):
         qin, qout = params[k], params[k + 1]
         absmax = np.abs(layer.weight).max(axis=1)
         # An all-zero row gets s_w = s_y / s_x: multiplier 1, bias in output steps.
