@@ -203,3 +203,12 @@ def test_study_config_refuses_an_unknown_model_and_tcn_baselines():
     with pytest.raises(ToolchainError, match="unknown key"):
         StudyConfig(model="tcn", tcn={"chanels": 8})
     assert StudyConfig(tcn={"channels": 8, "dilations": [1, 2]}).tcn.window == 4
+
+
+def test_the_tcn_study_refuses_ray(small_study_dataset):
+    pytest.importorskip("ray", reason="Ray is the optional extra '.[ray]' (CI installs it)")
+    from toolchain.training.engines import Engine
+
+    config = StudyConfig(train=TrainConfig(epochs=1), max_train_rows=200, folds=2, model="tcn", tcn=SMALL)
+    with pytest.raises(ToolchainError, match="TCN trains in this process on the CPU only, not on --engine ray"):
+        run_study(small_study_dataset, ["normal_walk"], config, progress=None, engine=Engine("ray"))

@@ -310,8 +310,9 @@ def run_study(dataset: Any, optimized_tasks: list[str], config: StudyConfig | No
     pool_y = plan.pool[TARGET_COLUMN].to_numpy(np.float64)
     models: list[TrainedModel | TrainedTCN] = []
     if config.model == "tcn":
-        if engine is not None and engine.name != "local":
-            raise ToolchainError(f"study: the TCN trains in this process only, not on --engine {engine.name}")
+        if engine is not None and (engine.name != "local" or engine.device != "cpu"):
+            raise ToolchainError(f"study: the TCN trains in this process on the CPU only, not on --engine "
+                                 f"{engine.name} --device {engine.device}")
         if progress:
             progress(f"TCN: {config.tcn.window}-sample window (receptive field), channels {config.tcn.channels}, "
                      f"kernel {config.tcn.kernel}, dilations {list(config.tcn.dilations)}")
