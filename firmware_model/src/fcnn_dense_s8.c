@@ -74,7 +74,7 @@ void fcnn_dense_s8(const fcnn_dense_s8_t *layer, const int8_t *in, int8_t *out)
  * 256 times row b's, exact in int32 (the header checks |acc_b| < 2^23). Three instructions per four
  * MACs, no per-weight unpacking. Three row pairs (a block, six accumulators) share each input load: a
  * step loads two input words (LDRD) and six weight words (two LDMs of three) for 24 MACs, 29 cycles on
- * the Cortex-M4; blocks of two pairs took 20 cycles for 16 MACs, and a block's fixed cost (entry,
+ * the Cortex-M4 (blocks of two pairs would take 20 for 16), and a block's fixed cost (entry,
  * requantization, loop) is shared by six rows instead of four. A block's input words are padded to an
  * odd count (the padding word's weights are zero), so its last word always runs after the loop.
  *
