@@ -38,8 +38,10 @@ def as_raw_counts(raw: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(raw, dtype=np.int16)
 
 
-def validate_qmodel(qmodel: QuantizedModel) -> None:
-    """Raise ToolchainError unless every number is in the range the C kernels rely on."""
+def validate_qmodel(qmodel: QuantizedModel, taps: tuple[int, ...] | None = None) -> None:
+    """Raise ToolchainError unless every number is in the range the C kernels rely on. `taps`: how many
+    of the previous layer's outputs each layer reads side by side (a TCN's kernel for its convolutions,
+    1 for its head); None = 1 for every layer (the FCNN)."""
     def bad(where: str, what: str) -> ToolchainError:
         return ToolchainError(f"quantized model, {where}: {what}; re-run the quantizer (toolchain.deploy.quantize)")
 
@@ -51,9 +53,11 @@ def validate_qmodel(qmodel: QuantizedModel) -> None:
     if not qmodel.layers:
         raise bad("layers", "no layers")
     fan_in = N_INPUTS
-    for k, layer in enumerate(qmodel.layers):
+    taps = taps if taps is not None else (1,) * len(qmodel.layers)
+    for k, (layer, n_taps) in enumerate(zip(qmodel.layers, taps, strict=True)):
         where = f"layer {k}"
         w = np.asarray(layer.weights)
+        fan_in *= n_taps
         if w.ndim != 2 or w.shape[1] != fan_in:
             raise bad(where, f"weights have shape {w.shape}, expected [out, {fan_in}]")
         if w.dtype != np.int8 or (w.astype(np.int64) < -127).any():

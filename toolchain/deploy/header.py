@@ -132,7 +132,7 @@ def _zp_line(q: QuantizedDense) -> str:
     return f"        .output_zp = {q.output_zp}, .act_min = {q.act_min}, .act_max = {q.act_max},"
 
 
-def _int8_plain(qmodel: QuantizedModel) -> list[str]:
+def int8_plain(qmodel: QuantizedModel) -> list[str]:
     """The int8 path laid out plainly: [out][in] weights, bias, multiplier, shift."""
     lines, table = ["#define FCNN_INPUT_FAST 0", *_input_plain(qmodel)], []
     for k, q in enumerate(qmodel.layers):
@@ -200,10 +200,10 @@ def _int8_body(qmodel: QuantizedModel) -> list[str]:
     dsp, why = dsp_layers(qmodel)
     if dsp is None:
         return lines + [f"/* Plain layout only: the DSP kernel's bounds do not hold ({why}). */",
-                        "#define FCNN_DSP_LAYOUT 0", *_int8_plain(qmodel)]
+                        "#define FCNN_DSP_LAYOUT 0", *int8_plain(qmodel)]
     return lines + ["#if FCNN_DSP_AVAILABLE /* Cortex-M4 fast path: see fcnn_types.h */", "#define FCNN_DSP_LAYOUT 1",
                     *_int8_dsp(qmodel, dsp), "", "#else /* portable C and FCNN_NO_FAST_PATH */",
-                    "#define FCNN_DSP_LAYOUT 0", *_int8_plain(qmodel), "#endif /* FCNN_DSP_AVAILABLE */"]
+                    "#define FCNN_DSP_LAYOUT 0", *int8_plain(qmodel), "#endif /* FCNN_DSP_AVAILABLE */"]
 
 
 def emit_header(qmodel: QuantizedModel, float_layers: Sequence[Any], meta: Mapping[str, Any]) -> str:
