@@ -1,6 +1,7 @@
 """The int8 TCN in C (firmware_model/tcn/fcnn_tcn.c on the generated fcnn_tcn_model.h), built for the
-host with the firmware's warnings: streamed one sample at a time over whole trials, it equals the
-numpy streaming golden model and the windowed one bit for bit."""
+host with the firmware's warnings and for the Cortex-M4: streamed one sample at a time over whole
+trials, it equals the numpy streaming golden model and the windowed one bit for bit; one sample's
+Cortex-M4 cost, traced."""
 
 from __future__ import annotations
 
@@ -14,6 +15,8 @@ import pytest
 import torch
 
 from firmware_model import ROOT as FIRMWARE_ROOT
+from toolchain.deploy import firmware
+from toolchain.deploy.tcn_firmware import build_tcn_m4_image, m4_input, run_tcn_m4_image, tcn_m4_cost
 from toolchain.deploy.tcn_header import emit_tcn_header
 from toolchain.deploy.tcn_int8 import GoldenStream, fold_tcn, golden_windows, quantize_tcn
 from toolchain.interface import N_INPUTS, default_scaling
@@ -86,3 +89,27 @@ def test_the_header_is_deterministic_and_states_the_shape(built):
     assert text == emit_tcn_header(qtcn, {"source": "tests/firmware/test_tcn_host.py"})
     assert f"#define FCNN_TCN_WINDOW {qtcn.window}" in text
     assert f"fcnn_tcn_dilations[FCNN_TCN_N_CONVS] = {{{', '.join(map(str, qtcn.dilations))}}}" in text
+
+
+@pytest.fixture(scope="module")
+def m4_image(built):
+    if not (firmware.arm_toolchain_available() and firmware.qemu_available()):
+        pytest.skip("arm-none-eabi-gcc / qemu-system-arm not installed (CI installs them: .ci/run)")
+    qtcn, _, folder = built
+    return qtcn, build_tcn_m4_image(folder / "fcnn_tcn_model.h", folder / "m4")
+
+
+def test_the_cortex_m4_stream_equals_the_golden_model(m4_image):
+    qtcn, elf = m4_image
+    golden = GoldenStream(qtcn)
+    want = np.array([golden.step(r) for r in m4_input()], dtype=np.int8)
+    np.testing.assert_array_equal(run_tcn_m4_image(elf), want)
+
+
+def test_one_sample_on_the_cortex_m4_costs_what_it_costs_twice(m4_image):
+    """One steady-state sample, traced: deterministic to the instruction and the cycle, and the cycles are
+    at least the instructions (and more with the weights behind flash wait states)."""
+    _, elf = m4_image
+    cost, again = tcn_m4_cost(elf), tcn_m4_cost(elf)
+    assert cost == again
+    assert 1000 < cost["zero_wait"]["instructions"] <= cost["zero_wait"]["cycles"] < cost["flash_5ws"]["cycles"]

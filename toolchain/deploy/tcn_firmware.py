@@ -1,0 +1,82 @@
+"""The int8 TCN on the emulated Cortex-M4: build the image, run it, and cost one streamed sample.
+
+`build_tcn_m4_image(header, out_dir)` compiles firmware_model/tcn (the streaming step and
+m4_tcn_main.c) with the FCNN's int8 kernels and the Cortex-M4 start-up code, with the firmware's
+flags and warnings, against a generated `fcnn_tcn_model.h`. `run_tcn_m4_image(elf)` runs it under
+QEMU and returns the int8 output of each of its samples, and `m4_input()` the raw samples it streams
+(the image's LCG), so a test can compare it with `tcn_int8.GoldenStream`. `tcn_m4_cost(elf)` traces
+one steady-state sample (`tcn_timed_step`, past the window) and costs it in instructions and, with
+`m4_timing`, in cycles at zero wait states and with the weights in flash at 5 wait states.
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+
+from firmware_model import ROOT as FIRMWARE_ROOT
+from toolchain.deploy import firmware
+from toolchain.deploy.m4_timing import FLASH_168MHZ, ZERO_WAIT, disassemble, estimate
+from toolchain.deploy.m4_trace import trace_call
+from toolchain.errors import ToolchainError
+from toolchain.interface import N_INPUTS
+
+M4_SAMPLES = 200  # m4_tcn_main.c FCNN_TCN_M4_SAMPLES
+CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-mcpu=cortex-m4", "-mthumb",
+          "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-ffunction-sections", "-fdata-sections")
+SOURCES = ("tcn/fcnn_tcn.c", "tcn/m4_tcn_main.c", "src/fcnn_dense_s8.c", "src/fcnn_quantize_input.c",
+           "targets/cortex-m4/startup.c", "targets/cortex-m4/semihost.c")
+
+
+def build_tcn_m4_image(header: Path, out_dir: Path) -> Path:
+    """`out_dir/fcnn_tcn_m4.elf` for the model in `header` (a fcnn_tcn_model.h)."""
+    cc = shutil.which(firmware.ARM_CC)
+    if cc is None:
+        raise ToolchainError(f"{firmware.ARM_CC} not found: install gcc-arm-none-eabi and libnewlib-arm-none-eabi")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    elf = out_dir / "fcnn_tcn_m4.elf"
+    includes = [f"-I{FIRMWARE_ROOT / d}" for d in ("include", "src", "tcn", "targets/cortex-m4")]
+    cmd = [cc, *CFLAGS, *includes, f"-I{Path(header).parent}", *(str(FIRMWARE_ROOT / s) for s in SOURCES),
+           "-nostartfiles", "--specs=nano.specs", "-Wl,--gc-sections",
+           f"-Wl,-T,{FIRMWARE_ROOT / 'targets/cortex-m4/mps2_an386.ld'}", "-o", str(elf)]
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise ToolchainError(f"building the Cortex-M4 TCN image against {header} failed:\n{done.stderr[-2000:]}")
+    return elf
+
+
+def m4_input() -> np.ndarray:
+    """The raw int16 samples [M4_SAMPLES, 14] the image streams (its LCG)."""
+    state, out = 12345, np.empty((M4_SAMPLES, N_INPUTS), dtype=np.int16)
+    for n in range(M4_SAMPLES):
+        for c in range(N_INPUTS):
+            state = (state * 1664525 + 1013904223) & 0xFFFFFFFF
+            out[n, c] = (state >> 16) % 6001 - 3000
+    return out
+
+
+def run_tcn_m4_image(elf: Path, timeout_s: float = 120) -> np.ndarray:
+    """The int8 output of each streamed sample, as the emulated Cortex-M4 printed them."""
+    done = subprocess.run([firmware.QEMU, *firmware.QEMU_ARGS, "-kernel", str(elf)], capture_output=True,
+                          text=True, timeout=timeout_s)
+    out = done.stdout + done.stderr  # QEMU sends semihosting console output to stderr
+    line = next((s.strip() for s in out.splitlines() if s.startswith("tcn:")), None)
+    if done.returncode != 0 or line is None or len(line) != 4 + 2 * M4_SAMPLES:
+        raise ToolchainError(f"{elf}: the Cortex-M4 TCN image did not print its outputs (exit {done.returncode}): "
+                             f"{out[-500:]}")
+    return np.frombuffer(bytes.fromhex(line[4:]), dtype=np.int8).copy()
+
+
+def tcn_m4_cost(elf: Path, cpu_hz: float = 168e6) -> dict[str, dict[str, float]]:
+    """Instructions and cycles (zero wait states, weights in flash at 5 wait states) of one sample."""
+    trace = trace_call(elf, "tcn_timed_step")
+    code = disassemble(elf)
+    out: dict[str, dict[str, float]] = {}
+    for key, memory in (("zero_wait", ZERO_WAIT), ("flash_5ws", FLASH_168MHZ)):
+        est = estimate(trace, code, memory)
+        out[key] = {"instructions": len(trace), "cycles": est.cycles, "us": round(est.cycles / cpu_hz * 1e6, 2)}
+    return out
