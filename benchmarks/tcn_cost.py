@@ -6,8 +6,9 @@ For the default TCN shape (training/tcn.py TCNConfig: window 64, 16 channels, ke
 1..32) with weights from a seeded initialisation (the cost does not depend on their values), quantized
 on seeded calibration windows: the Cortex-M4 image of firmware_model/tcn, one steady-state sample
 traced under QEMU and costed with the TRM timings (m4_timing) at zero wait states and with the weights
-in flash at 5 wait states; the model's flash (its arrays and the TCN and int8 kernel code, from nm) and
-its static RAM (the rings of past inputs); whether the image's outputs equal the golden stream.
+in flash at 5 wait states; the model's flash (its arrays and the TCN and int8 kernel code, from nm), its
+static RAM (the rings of past inputs) and the stack one step uses (painted); whether the image's outputs
+equal the golden stream.
 """
 
 from __future__ import annotations
@@ -76,7 +77,8 @@ def main() -> int:
         elf = build_tcn_m4_image(folder / "fcnn_tcn_model.h", folder / "m4")
         cost = tcn_m4_cost(elf)
         golden = GoldenStream(qtcn)
-        bit_exact = bool((run_tcn_m4_image(elf) == np.array([golden.step(r) for r in m4_input()])).all())
+        run = run_tcn_m4_image(elf)
+        bit_exact = bool((run.q == np.array([golden.step(r) for r in m4_input()])).all())
         flash, ram = model_bytes(elf)
     result = {
         "model": f"TCNConfig() (window {config.window}, {config.channels} channels, kernel {config.kernel}, "
@@ -85,6 +87,8 @@ def main() -> int:
         "per_sample": cost,
         "flash_bytes": flash,
         "ram_bytes_static": ram,
+        "ram_bytes_stack": run.stack_bytes,
+        "ram_bytes": ram + run.stack_bytes,
         "bit_exact_200_samples": bit_exact,
         "goals": {"instructions_per_sample": 60000, "flash_bytes": 64 * 1024, "ram_bytes": 8 * 1024},
         "command": "python benchmarks/tcn_cost.py",

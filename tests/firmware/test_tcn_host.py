@@ -103,7 +103,9 @@ def test_the_cortex_m4_stream_equals_the_golden_model(m4_image):
     qtcn, elf = m4_image
     golden = GoldenStream(qtcn)
     want = np.array([golden.step(r) for r in m4_input()], dtype=np.int8)
-    np.testing.assert_array_equal(run_tcn_m4_image(elf), want)
+    run = run_tcn_m4_image(elf)
+    np.testing.assert_array_equal(run.q, want)
+    assert 0 < run.stack_bytes < 1024  # the step's frames and its x, y, taps arrays
 
 
 def test_one_sample_on_the_cortex_m4_costs_what_it_costs_twice(m4_image):

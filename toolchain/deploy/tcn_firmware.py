@@ -3,8 +3,9 @@
 `build_tcn_m4_image(header, out_dir)` compiles firmware_model/tcn (the streaming step and
 m4_tcn_main.c) with the FCNN's int8 kernels and the Cortex-M4 start-up code, with the firmware's
 flags and warnings, against a generated `fcnn_tcn_model.h`. `run_tcn_m4_image(elf)` runs it under
-QEMU and returns the int8 output of each of its samples, and `m4_input()` the raw samples it streams
-(the image's LCG), so a test can compare it with `tcn_int8.GoldenStream`. `tcn_m4_cost(elf)` traces
+QEMU and returns the int8 output of each of its samples and the stack one step uses (painted), and
+`m4_input()` the raw samples it streams (the image's LCG), so a test can compare it with
+`tcn_int8.GoldenStream`. `tcn_m4_cost(elf)` traces
 one steady-state sample (`tcn_timed_step`, past the window) and costs it in instructions and, with
 `m4_timing`, in cycles at zero wait states and with the weights in flash at 5 wait states.
 """
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import shutil
 import subprocess
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -59,8 +61,14 @@ def m4_input() -> np.ndarray:
     return out
 
 
-def run_tcn_m4_image(elf: Path, timeout_s: float = 120) -> np.ndarray:
-    """The int8 output of each streamed sample, as the emulated Cortex-M4 printed them."""
+@dataclass(frozen=True)
+class TcnM4Run:
+    q: np.ndarray     # int8 [M4_SAMPLES]: the output of each streamed sample
+    stack_bytes: int  # the stack one more step used (painted-stack high-water mark)
+
+
+def run_tcn_m4_image(elf: Path, timeout_s: float = 120) -> TcnM4Run:
+    """What the emulated Cortex-M4 printed: the int8 output of each streamed sample, one step's stack."""
     done = subprocess.run([firmware.QEMU, *firmware.QEMU_ARGS, "-kernel", str(elf)], capture_output=True,
                           text=True, timeout=timeout_s)
     out = done.stdout + done.stderr  # QEMU sends semihosting console output to stderr
@@ -68,7 +76,10 @@ def run_tcn_m4_image(elf: Path, timeout_s: float = 120) -> np.ndarray:
     if done.returncode != 0 or line is None or len(line) != 4 + 2 * M4_SAMPLES:
         raise ToolchainError(f"{elf}: the Cortex-M4 TCN image did not print its outputs (exit {done.returncode}): "
                              f"{out[-500:]}")
-    return np.frombuffer(bytes.fromhex(line[4:]), dtype=np.int8).copy()
+    stack = next((s.strip()[6:] for s in out.splitlines() if s.startswith("stack:")), "")
+    if not stack.isdigit():
+        raise ToolchainError(f"{elf}: the Cortex-M4 TCN image did not print its stack use: {out[-300:]}")
+    return TcnM4Run(np.frombuffer(bytes.fromhex(line[4:]), dtype=np.int8).copy(), int(stack))
 
 
 def tcn_m4_cost(elf: Path, cpu_hz: float = 168e6) -> dict[str, dict[str, float]]:
