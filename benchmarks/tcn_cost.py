@@ -21,29 +21,16 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
-import torch
 
-from toolchain.deploy.tcn_firmware import build_tcn_m4_image, m4_input, run_tcn_m4_image, tcn_m4_cost
+from toolchain.deploy.tcn_firmware import build_tcn_m4_image, m4_input, reference_tcn, run_tcn_m4_image, tcn_m4_cost
 from toolchain.deploy.tcn_header import emit_tcn_header
-from toolchain.deploy.tcn_int8 import GoldenStream, fold_tcn, quantize_tcn
-from toolchain.interface import N_INPUTS, default_scaling
-from toolchain.training.model import Standardizer
-from toolchain.training.tcn import TCNConfig, history_index
-from toolchain.training.tcn_batched import TrainedTCN, init_tcn
+from toolchain.deploy.tcn_int8 import GoldenStream
+from toolchain.training.tcn import TCNConfig
 
 RESULTS = Path(__file__).resolve().parent / "results" / "tcn_cost.json"
 MODEL_SYMBOLS = ("fcnn_l", "fcnn_in_", "fcnn_input_quant", "fcnn_layers_s8", "fcnn_tcn_", "fcnn_dense_s8",
                  "fcnn_quantize_input_s8")
 STATE_SYMBOLS = ("history", "newest", "started")  # fcnn_tcn.c's static state
-
-
-def raw_sequence(n: int, seed: int) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    t = np.arange(n)[:, None] / 200.0
-    x = sum(rng.uniform(300, 2500, N_INPUTS) * np.sin(2 * np.pi * rng.uniform(0.5, 3.0, N_INPUTS) * t
-                                                       + rng.uniform(0, 6.3, N_INPUTS)) for _ in range(3))
-    return np.round(x).astype(np.int16)
 
 
 def model_bytes(elf: Path) -> tuple[int, int]:
@@ -64,12 +51,7 @@ def main() -> int:
     parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args()
     config = TCNConfig()
-    model = init_tcn(11, config, torch.float64).eval()
-    physical = default_scaling().to_physical(raw_sequence(4000, 1))
-    trained = TrainedTCN(model, Standardizer.fit(physical), {}, 1, 0.0, False, 0)
-    table = {"subject": ["s"] * 4000, "trial": ["t"] * 4000, "side": ["l"] * 4000, "time": np.arange(4000) / 200.0}
-    idx = history_index(pd.DataFrame(table), config.window)
-    qtcn = quantize_tcn(fold_tcn(trained), default_scaling().to_physical(raw_sequence(4000, 2)[idx]))
+    qtcn = reference_tcn()
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         (folder / "fcnn_tcn_model.h").write_text(emit_tcn_header(qtcn, {"source": "benchmarks/tcn_cost.py"}))

@@ -53,6 +53,7 @@ GROUPS = {
     "node_instructions_within_2pct": ("bridge.instructions.",),
     "hil_p99_over_bus_floor_within_margin": ("hil.",),
     "virtual_clock_latencies_exact": ("bus.",),
+    "tcn_outputs_exact_and_cost_within_2pct": ("tcn.",),
 }
 
 
@@ -71,6 +72,7 @@ def test_slow_kernel_build_is_caught(show_table, baseline, tmp_path):
     assert not checks["firmware.instructions.int8"].ok
     assert not checks["firmware.cycles.int8"].ok and not checks["firmware.cycles.float"].ok
     assert all(checks[n].ok for n in ("int8.golden", "int8.host_c", "int8.m4"))
+    assert not checks["tcn.instructions"].ok and checks["tcn.m4"].ok  # the TCN runs on the same int8 kernel
 
 
 def test_weight_changed_by_one_step_is_caught(show_table, baseline, tmp_path):

@@ -34,6 +34,9 @@ from toolchain.deploy.golden import golden_forward
 from toolchain.deploy.header import emit_header
 from toolchain.deploy.qmodel import QuantizedModel
 from toolchain.deploy.quantize import quantize
+from toolchain.deploy.tcn_firmware import build_tcn_m4_image, m4_input, reference_tcn, run_tcn_m4_image, tcn_m4_cost
+from toolchain.deploy.tcn_header import emit_tcn_header
+from toolchain.deploy.tcn_int8 import GoldenStream
 from toolchain.errors import ToolchainError
 from toolchain.interface import default_scaling
 from toolchain.training.model import Standardizer
@@ -156,6 +159,31 @@ def _hil_rounds(ref: Reference, built: _Built, rounds: int, seconds: float) -> d
             "node_deadline_misses": misses}
 
 
+def tcn_figures(work_dir: Path, extra_cflags: tuple[str, ...] = ()) -> dict[str, dict[str, Any]]:
+    """The reference TCN (tcn_firmware.reference_tcn): its golden and Cortex-M4 outputs over the image's
+    streamed samples (exact), and one steady-state sample's instructions and cycles (counts)."""
+    qtcn = reference_tcn()
+    work_dir.mkdir(parents=True, exist_ok=True)
+    header = work_dir / "fcnn_tcn_model.h"
+    header.write_text(emit_tcn_header(qtcn, {"generator": "toolchain bench"}))
+    elf = build_tcn_m4_image(header, work_dir / "m4", extra_cflags)
+    stream = GoldenStream(qtcn)
+    golden = [stream.step(r) for r in m4_input()]
+    cost = tcn_m4_cost(elf)
+    return {
+        "tcn.golden": _figure("exact", golden, "int8 TCN golden stream outputs on the M4 image's samples"),
+        "tcn.m4": _figure("exact", run_tcn_m4_image(elf).q.astype(int).tolist(),
+                          "int8 TCN Cortex-M4 image outputs, streamed one sample at a time"),
+        "tcn.instructions": _figure("count", cost["zero_wait"]["instructions"],
+                                    "instructions of one streamed TCN sample on the Cortex-M4 (traced)", COUNT_MARGIN),
+        "tcn.cycles": _figure("count", cost["zero_wait"]["cycles"],
+                              "Cortex-M4 cycles of one streamed TCN sample, zero_wait (TRM timings)", COUNT_MARGIN),
+        "tcn.cycles_flash_5ws": _figure("count", cost["flash_5ws"]["cycles"],
+                                        "Cortex-M4 cycles of one streamed TCN sample, flash_5ws (TRM timings)",
+                                        COUNT_MARGIN),
+    }
+
+
 def measure(reference_dir: Path, work_dir: Path, *, extra_cflags: tuple[str, ...] = (),
             qmodel_hook: Callable | None = None, hil_seconds: float = 0.6, hil_rounds: int = 7,
             host_rounds: int = 60, skip_timing: bool = False,
@@ -201,6 +229,8 @@ def measure(reference_dir: Path, work_dir: Path, *, extra_cflags: tuple[str, ...
         for part, n in sorted(cost[group].items()):
             figures[f"firmware.{group}.{part}"] = _figure("count", int(n), f"{group.replace('_', ' ')}: {part}",
                                                           COUNT_MARGIN)
+    progress("the int8 TCN on the Cortex-M4: outputs over its streamed samples, one sample's cost")
+    figures.update(tcn_figures(work_dir / "tcn", extra_cflags))
     info: dict[str, Any] = {"reference": ref.digest, "machine": platform.machine(),
                             "python": platform.python_version(), "firmware_cost": cost}
     built = _Built(folded, qmodel, lib_path)

@@ -8,23 +8,31 @@ QEMU and returns the int8 output of each of its samples and the stack one step u
 `tcn_int8.GoldenStream`. `tcn_m4_cost(elf)` traces
 one steady-state sample (`tcn_timed_step`, past the window) and costs it in instructions and, with
 `m4_timing`, in cycles at zero wait states and with the weights in flash at 5 wait states.
+`reference_tcn()` is the seeded model the cost benchmark and the regression baseline measure.
 """
 
 from __future__ import annotations
 
 import shutil
 import subprocess
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
+import torch
 
 from firmware_model import ROOT as FIRMWARE_ROOT
 from toolchain.deploy import firmware
 from toolchain.deploy.m4_timing import FLASH_168MHZ, ZERO_WAIT, disassemble, estimate
 from toolchain.deploy.m4_trace import trace_call
+from toolchain.deploy.tcn_int8 import QuantizedTCN, fold_tcn, quantize_tcn
 from toolchain.errors import ToolchainError
-from toolchain.interface import N_INPUTS
+from toolchain.interface import N_INPUTS, default_scaling
+from toolchain.training.model import Standardizer
+from toolchain.training.tcn import TCNConfig, history_index
+from toolchain.training.tcn_batched import TrainedTCN, init_tcn
 
 M4_SAMPLES = 200  # m4_tcn_main.c FCNN_TCN_M4_SAMPLES
 CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-mcpu=cortex-m4", "-mthumb",
@@ -33,8 +41,29 @@ SOURCES = ("tcn/fcnn_tcn.c", "tcn/m4_tcn_main.c", "src/fcnn_dense_s8.c", "src/fc
            "targets/cortex-m4/startup.c", "targets/cortex-m4/semihost.c")
 
 
-def build_tcn_m4_image(header: Path, out_dir: Path) -> Path:
-    """`out_dir/fcnn_tcn_m4.elf` for the model in `header` (a fcnn_tcn_model.h)."""
+def reference_tcn(seed: int = 11) -> QuantizedTCN:
+    """The cost reference: the default TCN shape with seeded weights (the cost does not depend on their
+    values), standardized and quantized on seeded smooth raw sequences (sums of sines, as sensors move)."""
+    config = TCNConfig()
+    model = init_tcn(seed, config, torch.float64).eval()
+    scaling = default_scaling()
+    trained = TrainedTCN(model, Standardizer.fit(scaling.to_physical(_smooth_raw(4000, 1))), {}, 1, 0.0, False, 0)
+    table = pd.DataFrame({"subject": "s", "trial": "t", "side": "l", "time": np.arange(4000) / 200.0})
+    windows = _smooth_raw(4000, 2)[history_index(table, config.window)]
+    return quantize_tcn(fold_tcn(trained), scaling.to_physical(windows))
+
+
+def _smooth_raw(n: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    t = np.arange(n)[:, None] / 200.0
+    x = sum(rng.uniform(300, 2500, N_INPUTS) * np.sin(2 * np.pi * rng.uniform(0.5, 3.0, N_INPUTS) * t
+                                                       + rng.uniform(0, 6.3, N_INPUTS)) for _ in range(3))
+    return np.round(x).astype(np.int16)
+
+
+def build_tcn_m4_image(header: Path, out_dir: Path, extra_cflags: Sequence[str] = ()) -> Path:
+    """`out_dir/fcnn_tcn_m4.elf` for the model in `header` (a fcnn_tcn_model.h); `extra_cflags` as the
+    FCNN's builds take them (e.g. -DFCNN_NO_FAST_PATH, which the int8 dense kernel honours)."""
     cc = shutil.which(firmware.ARM_CC)
     if cc is None:
         raise ToolchainError(f"{firmware.ARM_CC} not found: install gcc-arm-none-eabi and libnewlib-arm-none-eabi")
@@ -42,7 +71,8 @@ def build_tcn_m4_image(header: Path, out_dir: Path) -> Path:
     out_dir.mkdir(parents=True, exist_ok=True)
     elf = out_dir / "fcnn_tcn_m4.elf"
     includes = [f"-I{FIRMWARE_ROOT / d}" for d in ("include", "src", "tcn", "targets/cortex-m4")]
-    cmd = [cc, *CFLAGS, *includes, f"-I{Path(header).parent}", *(str(FIRMWARE_ROOT / s) for s in SOURCES),
+    cmd = [cc, *CFLAGS, *extra_cflags, *includes, f"-I{Path(header).parent}",
+           *(str(FIRMWARE_ROOT / s) for s in SOURCES),
            "-nostartfiles", "--specs=nano.specs", "-Wl,--gc-sections",
            f"-Wl,-T,{FIRMWARE_ROOT / 'targets/cortex-m4/mps2_an386.ld'}", "-o", str(elf)]
     done = subprocess.run(cmd, capture_output=True, text=True)
