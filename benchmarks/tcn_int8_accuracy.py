@@ -21,7 +21,7 @@ import numpy as np
 
 from toolchain.data import ensure_twin, load_dataset
 from toolchain.deploy.tcn_int8 import fold_tcn, golden_windows, quantize_tcn
-from toolchain.interface import INPUT_COLUMNS, TARGET_COLUMN, default_scaling
+from toolchain.interface import TARGET_COLUMN, default_scaling
 from toolchain.selection import SelectionConfig, select_tasks
 from toolchain.training import StudyConfig
 from toolchain.training.stats import r2, rmse
@@ -43,7 +43,7 @@ def main() -> int:
     plan = plan_study(dataset, tasks, config)
     job = plan.job(args.fold, "all")
     history = plan.history(config.tcn.window)
-    pool_x = plan.pool[list(INPUT_COLUMNS)].to_numpy(np.float64)
+    pool_x = plan.pool_x()
     pool_y = plan.pool[TARGET_COLUMN].to_numpy(np.float64)
     print(f"[tcn_int8] training {job.name} on {len(job.train_idx):,} rows", file=sys.stderr)
     model = train_tcn_models(pool_x, pool_y, history, [job], config.train, config.tcn)[0]

@@ -118,6 +118,7 @@ class StudyPlan:
     dropped_subjects: list[DroppedSubject] = field(default_factory=list)  # out of the analysis as a whole
     curve_conditions: dict[int, str] = field(default_factory=dict)  # curve baseline: k -> condition trained
     _history: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
+    _pool_x: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def conditions(self) -> tuple[str, ...]:
@@ -132,13 +133,18 @@ class StudyPlan:
         rows = self.pool.iloc[idx]
         return rows[list(INPUT_COLUMNS)].to_numpy(np.float64), rows[TARGET_COLUMN].to_numpy(np.float64)
 
+    def pool_x(self) -> np.ndarray:
+        """The pool's inputs [N, 14] in physical units (converted once)."""
+        if self._pool_x is None:
+            self._pool_x = self.pool[list(INPUT_COLUMNS)].to_numpy(np.float64)
+        return self._pool_x
+
     def inputs(self, idx: np.ndarray, window: int) -> np.ndarray:
         """The model inputs of rows `idx`: samples [N, 14] (window 1), else windows [N, window, 14]
         (`tcn.history_index`: the same trial and side, in time order)."""
-        x = self.pool[list(INPUT_COLUMNS)].to_numpy(np.float64)
         if window == 1:
-            return x[idx]
-        return x[self.history(window)[idx]]
+            return self.pool_x()[idx]
+        return self.pool_x()[self.history(window)[idx]]
 
     def history(self, window: int) -> np.ndarray:
         """Every pool row's window of `window` rows (computed once per window length)."""
@@ -277,9 +283,13 @@ def evaluate(plan: StudyPlan, models: Sequence[TrainedModel | TrainedTCN],
     for fold, subject in enumerate(plan.subjects):
         _, y = plan.xy(plan.test_idx[fold])
         tasks = pool_tasks[plan.test_idx[fold]]
+        inputs: dict[int, np.ndarray] = {}  # the fold's test inputs, per window length
         for c, condition in enumerate(conditions):
             model = models[fold * len(conditions) + c]
-            pred = model.predict(plan.inputs(plan.test_idx[fold], getattr(model, "window", 1)))
+            window = getattr(model, "window", 1)
+            if window not in inputs:
+                inputs[window] = plan.inputs(plan.test_idx[fold], window)
+            pred = model.predict(inputs[window])
             estimates[(condition, subject)] = pred
             records.append({"condition": condition, "subject": subject, "task": "", "n": len(y),
                             "rmse": stats.rmse(y, pred), "r2": stats.r2(y, pred)})
@@ -306,7 +316,7 @@ def run_study(dataset: Any, optimized_tasks: list[str], config: StudyConfig | No
         progress(f"{len(plan.subjects)} folds x {len(plan.conditions)} task sets = {len(plan.jobs)} models; "
                  f"training rows per model {min(len(j.train_idx) for j in plan.jobs):,}.."
                  f"{max(len(j.train_idx) for j in plan.jobs):,}")
-    pool_x = plan.pool[list(INPUT_COLUMNS)].to_numpy(np.float64)
+    pool_x = plan.pool_x()
     pool_y = plan.pool[TARGET_COLUMN].to_numpy(np.float64)
     models: list[TrainedModel | TrainedTCN] = []
     if config.model == "tcn":
