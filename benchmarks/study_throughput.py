@@ -11,8 +11,10 @@ every row is seen once per epoch). Reported: wall time, training rows per second
 resident memory of the process. The goal of the paper's full study (<= 20 min, >= 30 % of the peak) is
 checked against these numbers: a full study is about 28 to 100 of these epochs.
 
---profile runs the same epoch under cProfile and adds where the time went: the matmuls (torch.bmm and
-baddbmm), the native BatchNorm/ReLU/dropout kernels forward and backward, Adam, the row gathers
+--profile runs the same epoch under cProfile and adds where the time went: the fused native step (its
+one call per step: every model's matmuls, BatchNorm/ReLU/dropout and Adam), or, on the other paths, the
+matmuls (torch.bmm and baddbmm), the native BatchNorm/ReLU/dropout kernels forward and backward, Adam,
+and on both the row gathers
 (index_select and standardization), the validation pass, and the rest (Python and the small torch
 ops of the step). cProfile's own cost lands in "rest", so the run is slower than without it.
 """
@@ -40,6 +42,7 @@ from toolchain.selection import SelectionConfig, select_tasks
 from toolchain.training import StudyConfig
 from toolchain.training.batched import INTRA_OP_THREADS
 from toolchain.training.engines import Engine, train_models
+from toolchain.training.native import load as load_native
 from toolchain.training.study import plan_study
 
 WIDTHS = (N_INPUTS, 50, 50, 50, 1)
@@ -85,6 +88,7 @@ def time_split(stats: pstats.Stats, wall: float) -> dict[str, float]:
         return sum(v[3] for (file, _, func), v in table.items() if func == name and file.endswith(suffix))
 
     parts = {
+        "fused native step": whole("step.py", "__call__"),
         "matmuls (bmm, baddbmm)": own("~", "<built-in method torch.bmm>") + own("~", "<built-in method torch.baddbmm>"),
         "native kernels, forward": own("step.py", "forward"),
         "native kernels, backward": own("step.py", "backward"),
@@ -132,7 +136,7 @@ def main() -> int:
     result = {
         "models": len(plan.jobs), "train_rows": sum(rows), "train_rows_min_max": [min(rows), max(rows)],
         "epochs": args.epochs, "engine": args.engine, "models_per_task": args.models_per_task,
-        "threads": INTRA_OP_THREADS, "wall_s": round(wall, 1), "rows_per_s": round(seen / wall),
+        "threads": INTRA_OP_THREADS, "step": load_native().reason, "wall_s": round(wall, 1), "rows_per_s": round(seen / wall),
         "flop_per_row": FLOP_PER_ROW, "achieved_gflops": round(gflops, 2),
         "sgemm_peak_gflops": round(peak, 1), "share_of_peak": round(gflops / peak, 4),
         "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024),

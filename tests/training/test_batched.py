@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -10,6 +12,21 @@ from toolchain.training import TrainConfig, batched, train_model
 from toolchain.training.batched import ModelJob, train_batched
 from toolchain.training.native import NativeStatus
 from toolchain.training.native import load as load_native
+from toolchain.training.step import FusedStep
+
+CPU_STEPS = ("fused step", "block kernels", "torch ops")
+
+
+def use_step(monkeypatch: pytest.MonkeyPatch, path: str) -> None:
+    """Make the batched trainer run the CPU step `path` (one of CPU_STEPS)."""
+    status = load_native()
+    # CI has a compiler and an AVX2 + FMA CPU: every path is tested there
+    assert status.kernels is not None and status.kernels.train_step, status.reason
+    if path == "block kernels":
+        status = NativeStatus(dataclasses.replace(status.kernels, train_step={}), "block kernels for the test")
+    elif path == "torch ops":
+        status = NativeStatus(None, "off for the test")
+    monkeypatch.setattr(batched, "load_native", lambda: status)
 
 
 def _jobs_with_early_stoppers() -> tuple[np.ndarray, np.ndarray, np.ndarray, list[ModelJob]]:
@@ -90,25 +107,32 @@ def test_batched_model_does_not_depend_on_its_neighbours() -> None:
     assert not np.allclose(together[0].predict(x), together[1].predict(x))  # own seed, own model
 
 
-def test_native_and_torch_blocks_agree(monkeypatch: pytest.MonkeyPatch) -> None:
-    # The C kernels and the torch-ops step (the CUDA/MPS path) are two implementations of one step.
-    assert load_native().kernels is not None, load_native().reason  # CI has a compiler: the fast path is tested
+@pytest.mark.parametrize("batch_size", [64, 21])  # 21: every row's vector tail is a partial one
+def test_the_cpu_steps_agree(monkeypatch: pytest.MonkeyPatch, batch_size: int) -> None:
+    # The fused native step, the block kernels beside torch matmuls, and the torch-ops step (the CUDA/MPS
+    # path) are three implementations of one step.
     _, pool_x, pool_y, jobs = _jobs_with_early_stoppers()
-    cfg = TrainConfig(epochs=3, patience=1, dtype="float64")
-    native = train_batched(pool_x, pool_y, jobs, cfg)
-    monkeypatch.setattr(batched, "load_native", lambda: NativeStatus(None, "off for the test"))
-    torch_ops = train_batched(pool_x, pool_y, jobs, cfg)
-    for a, b in zip(native, torch_ops):
-        assert a.best_epoch == b.best_epoch
-        np.testing.assert_allclose(a.history["val_loss"], b.history["val_loss"], rtol=1e-10)
-        for (name, va), vb in zip(a.model.state_dict().items(), b.model.state_dict().values()):
-            torch.testing.assert_close(va, vb, rtol=1e-10, atol=1e-12, msg=name)
+    cfg = TrainConfig(epochs=3, patience=1, dtype="float64", batch_size=batch_size)
+    trained = {}
+    for path in CPU_STEPS:
+        use_step(monkeypatch, path)
+        trained[path] = train_batched(pool_x, pool_y, jobs, cfg)
+    fused = trained["fused step"]
+    for path in CPU_STEPS[1:]:
+        for a, b in zip(fused, trained[path]):
+            assert a.best_epoch == b.best_epoch
+            np.testing.assert_allclose(a.history["val_loss"], b.history["val_loss"], rtol=1e-10)
+            np.testing.assert_allclose(a.history["train_loss"], b.history["train_loss"], rtol=1e-10)
+            for (name, va), vb in zip(a.model.state_dict().items(), b.model.state_dict().values()):
+                torch.testing.assert_close(va, vb, rtol=1e-10, atol=1e-12, msg=f"{path}: {name}")
 
 
-def test_every_training_row_is_seen_once_per_epoch(monkeypatch: pytest.MonkeyPatch) -> None:
+@pytest.mark.parametrize("path", CPU_STEPS[:2])
+def test_every_training_row_is_seen_once_per_epoch(monkeypatch: pytest.MonkeyPatch, path: str) -> None:
+    use_step(monkeypatch, path)
     _, pool_x, pool_y, jobs = _jobs_with_early_stoppers()
     rows_per_model: dict[int, int] = {}
-    real_batches, real_step = batched.epoch_batches, batched.train_step
+    real_batches, real_step, real_fused = batched.epoch_batches, batched.train_step, FusedStep.__call__
     drawn: list[np.ndarray] = []
 
     def recording_batches(rng, n, batch_size):  # type: ignore[no-untyped-def]
@@ -116,13 +140,21 @@ def test_every_training_row_is_seen_once_per_epoch(monkeypatch: pytest.MonkeyPat
         drawn.append(np.sort(np.concatenate([r[:s] for r, s in zip(rows, sizes)])))
         return rows, sizes
 
-    def counting_step(layout, blocks, params, grads, x, y, rows, keys, rm, rv):  # type: ignore[no-untyped-def]
-        for j, n in enumerate(rows.n_valid.tolist()):
+    def count(n_valid: list[int]) -> None:
+        for j, n in enumerate(n_valid):
             rows_per_model[j] = rows_per_model.get(j, 0) + n
+
+    def counting_step(layout, blocks, params, grads, x, y, rows, keys, rm, rv):  # type: ignore[no-untyped-def]
+        count(rows.n_valid.tolist())
         return real_step(layout, blocks, params, grads, x, y, rows, keys, rm, rv)
+
+    def counting_fused(self, k, *args):  # type: ignore[no-untyped-def]
+        count(args[8].tolist())  # n_valid
+        return real_fused(self, k, *args)
 
     monkeypatch.setattr(batched, "epoch_batches", recording_batches)
     monkeypatch.setattr(batched, "train_step", counting_step)
+    monkeypatch.setattr(FusedStep, "__call__", counting_fused)
     epochs = 2
     train_batched(pool_x, pool_y, jobs, TrainConfig(epochs=epochs, patience=epochs))
     assert sum(rows_per_model.values()) == epochs * sum(len(j.train_idx) for j in jobs)

@@ -55,8 +55,8 @@ def test_a_worker_without_the_drivers_kernels_refuses(small_plan, monkeypatch):
     # A Ray task runs _train_group; a CPU worker whose step would round differently from the driver's says so.
     config, plan, x, y = small_plan
     monkeypatch.setattr(engines, "load_native", lambda: NativeStatus(None, "no C compiler (test)"))
-    with pytest.raises(ToolchainError, match="no C compiler .test.*driver has native kernels"):
-        engines._train_group(x, y, plan.jobs[:1], config.train, "cpu", driver_native=True)
+    with pytest.raises(ToolchainError, match="no C compiler .test.*driver runs the fused step"):
+        engines._train_group(x, y, plan.jobs[:1], config.train, "cpu", driver_path="fused step")
 
 
 def test_unknown_engine_is_an_error():

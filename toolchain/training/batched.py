@@ -10,7 +10,8 @@ How the models stay independent while sharing every tensor operation:
 - batch order and dropout masks come from each model's own seed streams (`trainer.model_seeds`,
   `dropout.py`); every training row is in one batch per epoch, a last partial batch padded;
 - Adam is torch's fused kernel (the one `train_model` uses) on runs of flat rows, each model with its
-  own step count; the Linear biases before BatchNorm get their exact gradient, zero;
+  own step count, or its arithmetic inside the fused native step; the Linear biases before BatchNorm
+  get their exact gradient, zero;
 - models are packed at each epoch start in decreasing order of steps per epoch, so at any step the
   models that still have batches left are a prefix and only that prefix is computed and updated;
 - early stopping is decided per model after each epoch; a stopped model leaves the packed set, so its
@@ -34,7 +35,16 @@ from toolchain.interface import N_INPUTS
 from toolchain.training.dropout import step_keys
 from toolchain.training.model import FCNN, Standardizer
 from toolchain.training.native import load as load_native
-from toolchain.training.step import Blocks, NativeBlocks, ParamLayout, Params, StepRows, TorchBlocks, train_step
+from toolchain.training.step import (
+    Blocks,
+    FusedStep,
+    NativeBlocks,
+    ParamLayout,
+    Params,
+    StepRows,
+    TorchBlocks,
+    train_step,
+)
 from toolchain.training.trainer import (
     TORCH_DTYPES,
     TrainConfig,
@@ -149,12 +159,18 @@ def _sum_dtype(device: torch.device) -> torch.dtype:
     return torch.float32 if device.type == "mps" else torch.float64
 
 
-def _blocks(layout: ParamLayout, dtype: torch.dtype, device: torch.device) -> tuple[Blocks, str]:
+def _step(layout: ParamLayout, config: TrainConfig, dtype: torch.dtype, device: torch.device
+          ) -> tuple[Blocks | FusedStep, str]:
+    """The fused native step where the CPU runs it, else the block kernels or torch ops with matmuls and
+    Adam in torch; and what it is, for the progress line."""
     if device.type != "cpu":
         return TorchBlocks(layout), f"torch ops on {device}"
     native = load_native()
     if native.kernels is None:
         return TorchBlocks(layout), f"torch ops on the CPU ({native.reason})"
+    if native.kernels.train_step:
+        return FusedStep(native.kernels, layout, dtype, config.batch_size, config.lr, config.betas,
+                         config.adam_eps), native.reason
     return NativeBlocks(native.kernels, layout, dtype), native.reason
 
 
@@ -175,7 +191,7 @@ def _train_batched(pool_x: np.ndarray, pool_y: np.ndarray, jobs: list[ModelJob],
     n_steps = np.array([len(batch_sizes(int(n), batch)) for n in n_train])
 
     dtype = TORCH_DTYPES[config.dtype]
-    blocks, blocks_name = _blocks(layout, dtype, device)
+    step, step_name = _step(layout, config, dtype, device)
     source = _RowSource(pool_x, pool_y, jobs, dtype, device)
     seeds = [model_seeds(j.seed) for j in jobs]
     order_rngs = [np.random.default_rng(s[1]) for s in seeds]
@@ -200,7 +216,7 @@ def _train_batched(pool_x: np.ndarray, pool_y: np.ndarray, jobs: list[ModelJob],
     history: list[dict[str, list[float]]] = [{"train_loss": [], "val_loss": []} for _ in jobs]
 
     if progress is not None:
-        progress(f"{n_models} models, {int(n_train.sum()):,} training rows per epoch; elementwise step: {blocks_name}")
+        progress(f"{n_models} models, {int(n_train.sum()):,} training rows per epoch; step: {step_name}")
     for epoch in range(1, config.epochs + 1):
         if not alive.any():
             break
@@ -223,6 +239,9 @@ def _train_batched(pool_x: np.ndarray, pool_y: np.ndarray, jobs: list[ModelJob],
         grad = torch.zeros_like(w)
         ea, eas = exp_avg[sel_dev], exp_avg_sq[sel_dev]
         adam = _Adam(w, grad, ea, eas, adam_steps[order], steps, config)
+        fused_steps = adam_steps[order]  # the fused step's own count per packed model
+        fused_loss = torch.zeros(k_all, dtype=dtype)
+        x_mean, x_std = source.mean[sel].contiguous(), source.std[sel].contiguous()
         params, grads = layout.unpack(w), layout.unpack(grad)
         rm, rv, nb = run_mean[:, sel_dev], run_var[:, sel_dev], n_batches[sel]
         loss_sum = torch.zeros(k_all, dtype=_sum_dtype(device), device=device)
@@ -230,20 +249,27 @@ def _train_batched(pool_x: np.ndarray, pool_y: np.ndarray, jobs: list[ModelJob],
         views: dict[int, tuple[Params, Params, StepRows]] = {}  # per active count: prefix views, full-batch rows
         for s in range(int(steps[0])):
             k, c = int(active[s]), s % GATHER_STEPS
-            if c == 0:
-                xc, yc = source.gather(rows_t[:k, s:s + GATHER_STEPS], sel[:k])
             keys = step_keys(dropout_seeds[order[:k]], step0[:k] + np.uint64(s))
-            if k not in views:
-                views[k] = (params.prefix(k), grads.prefix(k), StepRows.of(np.full(k, batch), batch, dtype, device))
-            p_k, g_k, full_rows = views[k]
-            step_rows = full_rows if (sizes[:k, s] == batch).all() else StepRows.of(sizes[:k, s], batch, dtype, device)
-            loss = train_step(layout, blocks, p_k, g_k, xc[:k, c], yc[:k, c], step_rows, keys, rm[:, :k], rv[:, :k])
-            adam.step(k)
+            if isinstance(step, FusedStep):  # gathers and standardizes its own rows
+                step(k, w, grad, ea, eas, source.xy, rows_t[:, s], x_mean, x_std, np.ascontiguousarray(sizes[:k, s]),
+                     keys, rm, rv, fused_steps, fused_loss)
+                loss = fused_loss[:k]
+            else:
+                if c == 0:
+                    xc, yc = source.gather(rows_t[:k, s:s + GATHER_STEPS], sel[:k])
+                if k not in views:
+                    views[k] = (params.prefix(k), grads.prefix(k), StepRows.of(np.full(k, batch), batch, dtype, device))
+                p_k, g_k, full_rows = views[k]
+                step_rows = full_rows if (sizes[:k, s] == batch).all() else StepRows.of(sizes[:k, s], batch, dtype,
+                                                                                         device)
+                loss = train_step(layout, step, p_k, g_k, xc[:k, c], yc[:k, c], step_rows, keys, rm[:, :k], rv[:, :k])
+                adam.step(k)
             loss_sum[:k] += loss.to(loss_sum.dtype)
             nb[:k] += 1
 
         val = _validate(layout, w, rm, rv, source, sel, val_pad[order], n_val[order])
-        flat[sel_dev], exp_avg[sel_dev], exp_avg_sq[sel_dev], adam_steps[order] = w, ea, eas, adam.steps()
+        counted = fused_steps if isinstance(step, FusedStep) else adam.steps()
+        flat[sel_dev], exp_avg[sel_dev], exp_avg_sq[sel_dev], adam_steps[order] = w, ea, eas, counted
         run_mean[:, sel_dev], run_var[:, sel_dev], n_batches[sel] = rm, rv, nb
         improved = []
         losses = loss_sum.cpu().numpy()

@@ -68,13 +68,15 @@ def model_groups(n_jobs: int, models_per_task: int) -> list[list[int]]:
 
 
 def _train_group(pool_x: np.ndarray, pool_y: np.ndarray, jobs: list[ModelJob], config: TrainConfig,
-                 device: str, driver_native: bool) -> list[TrainedModel]:
-    """One Ray task. A CPU worker must run the step the driver would (native kernels or torch ops):
-    the two round differently, and the models would silently differ from an in-process run."""
-    if device == "cpu" and (load_native().kernels is not None) != driver_native:
-        raise ToolchainError(f"Ray worker {socket.gethostname()}: {load_native().reason}, where the driver "
-                             f"{'has' if driver_native else 'has no'} native kernels; install the same compiler "
-                             "on every machine (or set TOOLCHAIN_NATIVE_KERNELS=0 everywhere)")
+                 device: str, driver_path: str) -> list[TrainedModel]:
+    """One Ray task. A CPU worker must run the step the driver would (`NativeStatus.path`: the fused step,
+    the block kernels or torch ops): they round differently, and the models would silently differ from
+    an in-process run."""
+    native = load_native()
+    if device == "cpu" and native.path != driver_path:
+        raise ToolchainError(f"Ray worker {socket.gethostname()}: {native.reason}, where the driver runs the "
+                             f"{driver_path}; give every machine the same compiler and CPU features (AVX2 + FMA for "
+                             "the fused step), or set TOOLCHAIN_NATIVE_KERNELS=0 everywhere")
     return train_batched(pool_x, pool_y, jobs, config, progress=None, device=device)
 
 
@@ -116,9 +118,9 @@ def _train_on_ray(pool_x: np.ndarray, pool_y: np.ndarray, jobs: list[ModelJob], 
             raise ToolchainError("--device cuda on Ray: the cluster has no GPU (ray.cluster_resources() lists "
                                  "none); start the workers on GPU machines or leave --device out")
         x_ref, y_ref = ray.put(np.ascontiguousarray(pool_x)), ray.put(np.ascontiguousarray(pool_y))
-        driver_native = load_native().kernels is not None
+        driver_path = load_native().path
         remote = ray.remote(num_cpus=1, num_gpus=1 if engine.device == "cuda" else 0)(_train_group)
-        pending = {remote.remote(x_ref, y_ref, [jobs[i] for i in group], config, engine.device, driver_native): g
+        pending = {remote.remote(x_ref, y_ref, [jobs[i] for i in group], config, engine.device, driver_path): g
                    for g, group in enumerate(groups)}
         results: dict[int, list[TrainedModel]] = {}
         with tqdm(total=len(jobs), unit="model", desc=f"study on ray ({len(groups)} tasks)",

@@ -1,6 +1,12 @@
 """The batched trainer's native kernels (kernels/fcnn_blocks.c), built with the system C compiler on
 first use and cached, and loaded with ctypes.
 
+Two CPU paths live in the library (`NativeStatus.path` names the one in use):
+- "fused step": one call per training step runs every model's whole step (forward, backward and Adam,
+  the matmuls in the library's own FMA kernel, `fcnn_step.inc`). It needs x86-64 with AVX2 and FMA;
+- "block kernels": the BatchNorm/ReLU/dropout half of each block in C, the matmuls and Adam in torch
+  (any other CPU the compiler targets).
+
 The library is cached under `$TOOLCHAIN_CACHE_DIR` (default `$XDG_CACHE_HOME/toolchain`, else
 `~/.cache/toolchain`) by a hash of its source, compiler, flags and the machine's architecture, written
 to a temporary name and renamed, so concurrent processes (Ray workers, parallel tests) never load a
@@ -26,11 +32,12 @@ from pathlib import Path
 from typing import Any
 
 SOURCE = Path(__file__).with_name("kernels") / "fcnn_blocks.c"
-SOURCES = (SOURCE, SOURCE.with_suffix(".inc"))  # the .c includes the .inc once per precision
-# No FMA contraction: with the kernels' fixed summation order, results do not depend on the vector ISA.
+SOURCES = (SOURCE, SOURCE.with_suffix(".inc"), SOURCE.with_name("fcnn_step.inc"))  # included per precision
+# No FMA contraction: with the block kernels' fixed summation order, their results do not depend on the
+# vector ISA. The fused step's FMAs are explicit, and it runs only on CPUs that have them.
 CFLAGS = ("-std=gnu99", "-O3", "-ffp-contract=off", "-fno-math-errno", "-fPIC", "-shared")
 
-_P, _I, _L, _U32 = ctypes.c_void_p, ctypes.c_int, ctypes.c_long, ctypes.c_uint32
+_P, _I, _L, _U32, _D = ctypes.c_void_p, ctypes.c_int, ctypes.c_long, ctypes.c_uint32, ctypes.c_double
 
 
 @dataclass(frozen=True)
@@ -41,12 +48,24 @@ class NativeKernels:
     forward: dict[str, Any]  # ctypes function pointers
     backward: dict[str, Any]
     dropout_bits: Any
+    train_step: dict[str, Any]  # the fused step per dtype name; empty where the CPU cannot run it
+    work_size: Any
+
+    @property
+    def step_path(self) -> str:
+        return "fused step" if self.train_step else "block kernels"
 
 
 @dataclass(frozen=True)
 class NativeStatus:
     kernels: NativeKernels | None
     reason: str  # what was loaded, or why nothing was
+
+    @property
+    def path(self) -> str:
+        """The CPU step the batched trainer runs: "fused step", "block kernels" or "torch ops"; each
+        rounds differently from the others."""
+        return self.kernels.step_path if self.kernels is not None else "torch ops"
 
 
 def cache_dir() -> Path:
@@ -96,7 +115,9 @@ def _build(cc: list[str]) -> Path:
 
 
 def _bind(lib: ctypes.CDLL, path: Path) -> NativeKernels:
-    forward, backward = {}, {}
+    forward, backward, train_step = {}, {}, {}
+    lib.fcnn_fused_step_available.restype, lib.fcnn_fused_step_available.argtypes = _I, []
+    fused = bool(lib.fcnn_fused_step_available())
     for name, real in (("float32", ctypes.c_float), ("float64", ctypes.c_double)):
         suffix = "f32" if name == "float32" else "f64"
         fwd = getattr(lib, f"fcnn_block_forward_{suffix}")
@@ -106,9 +127,18 @@ def _bind(lib: ctypes.CDLL, path: Path) -> NativeKernels:
         bwd.restype = None
         bwd.argtypes = [_I, _I, _I, _P, _P, _P, _P, _P, _P, _P, _L, real, _P, _P, _P, _L]
         forward[name], backward[name] = fwd, bwd
+        if fused:
+            step = getattr(lib, f"fcnn_train_step_{suffix}")
+            step.restype = None
+            step.argtypes = [_I, _I, _I, _I, _I, _P, _P, _P, _P, _P, _L, _P, _L, _P, _L, _P, _P, _P, _P, _U32, real,
+                             real, real, _P, _P, _L, _P, _D, _D, _D, _D, _P, _P]
+            train_step[name] = step
     bits = lib.fcnn_dropout_bits
     bits.restype, bits.argtypes = _U32, [ctypes.c_uint64, _U32]
-    return NativeKernels(path=path, forward=forward, backward=backward, dropout_bits=bits)
+    work = lib.fcnn_step_work_size
+    work.restype, work.argtypes = _L, [_I, _I, _I, _I]
+    return NativeKernels(path=path, forward=forward, backward=backward, dropout_bits=bits, train_step=train_step,
+                         work_size=work)
 
 
 @cache
@@ -121,6 +151,8 @@ def load() -> NativeStatus:
         return NativeStatus(None, "no C compiler (cc, gcc or clang) on PATH: install one for the fast CPU trainer")
     try:
         path = _build(cc)
-        return NativeStatus(_bind(ctypes.CDLL(str(path)), path), f"native kernels ({' '.join(cc)}, {path.name})")
+        kernels = _bind(ctypes.CDLL(str(path)), path)
+        detail = "" if kernels.train_step else ", the CPU has no AVX2 + FMA for the fused step"
+        return NativeStatus(kernels, f"native {kernels.step_path} ({' '.join(cc)}, {path.name}{detail})")
     except (OSError, RuntimeError) as exc:  # RuntimeError: Path.home() without a home folder
         return NativeStatus(None, f"native kernels unavailable: {exc}")

@@ -8,6 +8,9 @@ That half has two implementations with one contract:
   dropout bits hashed in place (`dropout.py`): the fast path on a CPU;
 - `TorchBlocks`: the same arithmetic in torch operations, masks from `dropout.keep_mask`: the path on
   CUDA/MPS and without a C compiler.
+On x86-64 with AVX2 and FMA, `FusedStep` runs the whole step instead, Adam included, in one native
+call (`kernels/fcnn_step.inc`): per model the matmuls in the library's own register-tiled kernel and
+the same BatchNorm/ReLU/dropout contract, so a model's numbers stay in the core's caches.
 A last, partial batch is padded to the batch size; `n_valid[m]` rows of model m's batch are in use and
 its padded rows carry no gradient. The Linear biases before BatchNorm only enter the running mean:
 their gradient is exactly zero (`trainer.PRE_NORM_NOTE`) and never written.
@@ -230,3 +233,45 @@ def train_step(layout: ParamLayout, blocks: Blocks, params: Params, grads: Param
         if i > 0:
             g_h = torch.bmm(params.weights[i].transpose(1, 2), g_z)
     return loss
+
+
+class FusedStep:
+    """A whole training step of k models in one native call: forward, backward and Adam (in the order of
+    torch's fused Adam, each model with its own step count). The parameters, gradients and moments are
+    [M, size] rows (the first k updated), the running statistics [layer, M, width]."""
+
+    def __init__(self, kernels: NativeKernels, layout: ParamLayout, dtype: torch.dtype, batch: int,
+                 lr: float, betas: tuple[float, float], adam_eps: float) -> None:
+        self.fn = kernels.train_step[str(dtype).removeprefix("torch.")]
+        self.layout = layout
+        names = [f"blocks.{i}.{part}" for i in range(layout.n_layers)
+                 for part in ("0.weight", "0.bias", "1.weight", "1.bias")] + ["head.weight", "head.bias"]
+        self.slots = np.array([layout.slots[n][0] for n in names], dtype=np.int64)
+        self.n_inputs = layout.slots["blocks.0.0.weight"][1][1]
+        self.batch = batch
+        self.work = torch.empty(kernels.work_size(layout.n_layers, self.n_inputs, layout.width, batch), dtype=dtype)
+        self.adam = (float(lr), float(betas[0]), float(betas[1]), float(adam_eps))
+
+    def __call__(self, k: int, w: torch.Tensor, grad: torch.Tensor, exp_avg: torch.Tensor, exp_avg_sq: torch.Tensor,
+                 pool: torch.Tensor, rows: torch.Tensor, mean: torch.Tensor, std: torch.Tensor, n_valid: np.ndarray,
+                 keys: np.ndarray, run_mean: torch.Tensor, run_var: torch.Tensor, adam_steps: np.ndarray,
+                 loss: torch.Tensor) -> None:
+        """Step the first k models on their batches: pool [N, width] packed rows (the inputs, then the
+        target), rows [>= k, B] int64 (each batch's pool rows, a partial one padded), mean / std
+        [>= k, 14] the models' standardization; n_valid [k] int32, keys [k] uint64, adam_steps [>= k]
+        float64 (incremented), loss [>= k] (each model's batch MSE before the update)."""
+        lay = self.layout
+        for t in (w, grad, exp_avg, exp_avg_sq, pool, mean, std):
+            _contiguous(t)
+        if rows.dtype != torch.int64 or rows.stride(1) != 1:
+            raise ToolchainError("fused step: each batch's rows must be contiguous int64")  # a programming error
+        for t in (run_mean, run_var):
+            if t.stride(2) != 1 or t.stride(1) != lay.width:
+                raise ToolchainError("fused step: each model's running statistics must be a contiguous row")
+        lr, beta1, beta2, eps = self.adam
+        self.fn(k, lay.n_layers, self.n_inputs, lay.width, self.batch, self.slots.ctypes.data, w.data_ptr(),
+                grad.data_ptr(), exp_avg.data_ptr(), exp_avg_sq.data_ptr(), w.shape[1], pool.data_ptr(),
+                pool.shape[1], rows.data_ptr(), rows.stride(0), mean.data_ptr(), std.data_ptr(), n_valid.ctypes.data,
+                keys.ctypes.data, lay.keep_threshold, lay.keep_scale, lay.bn_eps, lay.bn_momentum,
+                run_mean.data_ptr(), run_var.data_ptr(), run_mean.stride(0), adam_steps.ctypes.data, lr, beta1,
+                beta2, eps, loss.data_ptr(), self.work.data_ptr())
