@@ -88,7 +88,7 @@ def time_split(stats: pstats.Stats, wall: float) -> dict[str, float]:
         return sum(v[3] for (file, _, func), v in table.items() if func == name and file.endswith(suffix))
 
     parts = {
-        "fused native step": whole("step.py", "__call__"),
+        "fused native epoch (steps, gathers, Adam)": whole("step.py", "__call__"),
         "matmuls (bmm, baddbmm)": own("~", "<built-in method torch.bmm>") + own("~", "<built-in method torch.baddbmm>"),
         "native kernels, forward": own("step.py", "forward"),
         "native kernels, backward": own("step.py", "backward"),
@@ -136,7 +136,8 @@ def main() -> int:
     result = {
         "models": len(plan.jobs), "train_rows": sum(rows), "train_rows_min_max": [min(rows), max(rows)],
         "epochs": args.epochs, "engine": args.engine, "models_per_task": args.models_per_task,
-        "threads": INTRA_OP_THREADS, "step": load_native().reason, "wall_s": round(wall, 1), "rows_per_s": round(seen / wall),
+        "threads": INTRA_OP_THREADS, "step": load_native().reason, "wall_s": round(wall, 1),
+        "rows_per_s": round(seen / wall),
         "flop_per_row": FLOP_PER_ROW, "achieved_gflops": round(gflops, 2),
         "sgemm_peak_gflops": round(peak, 1), "share_of_peak": round(gflops / peak, 4),
         "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024),

@@ -12,7 +12,7 @@ from toolchain.training import TrainConfig, batched, train_model
 from toolchain.training.batched import ModelJob, train_batched
 from toolchain.training.native import NativeStatus
 from toolchain.training.native import load as load_native
-from toolchain.training.step import FusedStep
+from toolchain.training.step import FusedEpoch
 
 CPU_STEPS = ("fused step", "block kernels", "torch ops")
 
@@ -21,9 +21,9 @@ def use_step(monkeypatch: pytest.MonkeyPatch, path: str) -> None:
     """Make the batched trainer run the CPU step `path` (one of CPU_STEPS)."""
     status = load_native()
     # CI has a compiler and an AVX2 + FMA CPU: every path is tested there
-    assert status.kernels is not None and status.kernels.train_step, status.reason
+    assert status.kernels is not None and status.kernels.train_epoch, status.reason
     if path == "block kernels":
-        status = NativeStatus(dataclasses.replace(status.kernels, train_step={}), "block kernels for the test")
+        status = NativeStatus(dataclasses.replace(status.kernels, train_epoch={}), "block kernels for the test")
     elif path == "torch ops":
         status = NativeStatus(None, "off for the test")
     monkeypatch.setattr(batched, "load_native", lambda: status)
@@ -132,7 +132,7 @@ def test_every_training_row_is_seen_once_per_epoch(monkeypatch: pytest.MonkeyPat
     use_step(monkeypatch, path)
     _, pool_x, pool_y, jobs = _jobs_with_early_stoppers()
     rows_per_model: dict[int, int] = {}
-    real_batches, real_step, real_fused = batched.epoch_batches, batched.train_step, FusedStep.__call__
+    real_batches, real_step, real_fused = batched.epoch_batches, batched.train_step, FusedEpoch.__call__
     drawn: list[np.ndarray] = []
 
     def recording_batches(rng, n, batch_size):  # type: ignore[no-untyped-def]
@@ -148,13 +148,15 @@ def test_every_training_row_is_seen_once_per_epoch(monkeypatch: pytest.MonkeyPat
         count(rows.n_valid.tolist())
         return real_step(layout, blocks, params, grads, x, y, rows, keys, rm, rv)
 
-    def counting_fused(self, k, *args):  # type: ignore[no-untyped-def]
-        count(args[8].tolist())  # n_valid
-        return real_fused(self, k, *args)
+    def counting_fused(self, active, *args):  # type: ignore[no-untyped-def]
+        sizes = args[8]  # [steps, models]: step s trains the first active[s] models
+        for s, k in enumerate(active):
+            count(sizes[s, :k].tolist())
+        return real_fused(self, active, *args)
 
     monkeypatch.setattr(batched, "epoch_batches", recording_batches)
     monkeypatch.setattr(batched, "train_step", counting_step)
-    monkeypatch.setattr(FusedStep, "__call__", counting_fused)
+    monkeypatch.setattr(FusedEpoch, "__call__", counting_fused)
     epochs = 2
     train_batched(pool_x, pool_y, jobs, TrainConfig(epochs=epochs, patience=epochs))
     assert sum(rows_per_model.values()) == epochs * sum(len(j.train_idx) for j in jobs)

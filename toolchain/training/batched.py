@@ -37,7 +37,7 @@ from toolchain.training.model import FCNN, Standardizer
 from toolchain.training.native import load as load_native
 from toolchain.training.step import (
     Blocks,
-    FusedStep,
+    FusedEpoch,
     NativeBlocks,
     ParamLayout,
     Params,
@@ -160,7 +160,7 @@ def _sum_dtype(device: torch.device) -> torch.dtype:
 
 
 def _step(layout: ParamLayout, config: TrainConfig, dtype: torch.dtype, device: torch.device
-          ) -> tuple[Blocks | FusedStep, str]:
+          ) -> tuple[Blocks | FusedEpoch, str]:
     """The fused native step where the CPU runs it, else the block kernels or torch ops with matmuls and
     Adam in torch; and what it is, for the progress line."""
     if device.type != "cpu":
@@ -168,8 +168,8 @@ def _step(layout: ParamLayout, config: TrainConfig, dtype: torch.dtype, device: 
     native = load_native()
     if native.kernels is None:
         return TorchBlocks(layout), f"torch ops on the CPU ({native.reason})"
-    if native.kernels.train_step:
-        return FusedStep(native.kernels, layout, dtype, config.batch_size, config.lr, config.betas,
+    if native.kernels.train_epoch:
+        return FusedEpoch(native.kernels, layout, dtype, config.batch_size, config.lr, config.betas,
                          config.adam_eps), native.reason
     return NativeBlocks(native.kernels, layout, dtype), native.reason
 
@@ -230,7 +230,6 @@ def _train_batched(pool_x: np.ndarray, pool_y: np.ndarray, jobs: list[ModelJob],
         for j, m in enumerate(order):
             local, sizes[j, : steps[j]] = epoch_batches(order_rngs[m], int(n_train[m]), batch)
             rows[j, : steps[j]] = source.train_rows[m][local]
-        rows_t = torch.from_numpy(rows)
         active = (steps[None, :] > np.arange(int(steps[0]))[:, None]).sum(axis=1)
         sel = torch.from_numpy(order)
         sel_dev = sel.to(device)
@@ -238,41 +237,24 @@ def _train_batched(pool_x: np.ndarray, pool_y: np.ndarray, jobs: list[ModelJob],
         w = flat[sel_dev]  # working copies of the packed models, updated in place
         grad = torch.zeros_like(w)
         ea, eas = exp_avg[sel_dev], exp_avg_sq[sel_dev]
-        adam = _Adam(w, grad, ea, eas, adam_steps[order], steps, config)
-        fused_steps = adam_steps[order]  # the fused step's own count per packed model
-        fused_loss = torch.zeros(k_all, dtype=dtype)
-        x_mean, x_std = source.mean[sel].contiguous(), source.std[sel].contiguous()
-        params, grads = layout.unpack(w), layout.unpack(grad)
-        rm, rv, nb = run_mean[:, sel_dev], run_var[:, sel_dev], n_batches[sel]
-        loss_sum = torch.zeros(k_all, dtype=_sum_dtype(device), device=device)
+        rm, rv = run_mean[:, sel_dev], run_var[:, sel_dev]
         step0 = adam_steps[order].astype(np.uint64)  # each model's dropout step counter at this epoch's start
-        views: dict[int, tuple[Params, Params, StepRows]] = {}  # per active count: prefix views, full-batch rows
-        for s in range(int(steps[0])):
-            k, c = int(active[s]), s % GATHER_STEPS
-            keys = step_keys(dropout_seeds[order[:k]], step0[:k] + np.uint64(s))
-            if isinstance(step, FusedStep):  # gathers and standardizes its own rows
-                step(k, w, grad, ea, eas, source.xy, rows_t[:, s], x_mean, x_std, np.ascontiguousarray(sizes[:k, s]),
-                     keys, rm, rv, fused_steps, fused_loss)
-                loss = fused_loss[:k]
-            else:
-                if c == 0:
-                    xc, yc = source.gather(rows_t[:k, s:s + GATHER_STEPS], sel[:k])
-                if k not in views:
-                    views[k] = (params.prefix(k), grads.prefix(k), StepRows.of(np.full(k, batch), batch, dtype, device))
-                p_k, g_k, full_rows = views[k]
-                step_rows = full_rows if (sizes[:k, s] == batch).all() else StepRows.of(sizes[:k, s], batch, dtype,
-                                                                                         device)
-                loss = train_step(layout, step, p_k, g_k, xc[:k, c], yc[:k, c], step_rows, keys, rm[:, :k], rv[:, :k])
-                adam.step(k)
-            loss_sum[:k] += loss.to(loss_sum.dtype)
-            nb[:k] += 1
+        if isinstance(step, FusedEpoch):
+            counted, losses = adam_steps[order], np.zeros(k_all)
+            all_steps = step0[None, :] + np.arange(int(steps[0]), dtype=np.uint64)[:, None]
+            keys = step_keys(np.broadcast_to(dropout_seeds[order], all_steps.shape), all_steps)
+            step(active.astype(np.int32), w, grad, ea, eas, source.xy, rows, source.mean[sel].contiguous(),
+                 source.std[sel].contiguous(), np.ascontiguousarray(sizes.T), keys, rm, rv, counted, losses)
+        else:
+            counted, losses = _torch_epoch(layout, step, config, w, grad, ea, eas, rm, rv, torch.from_numpy(rows),
+                                           sizes, active, steps, source, sel, dropout_seeds[order], step0,
+                                           adam_steps[order])
+        n_batches[sel] += torch.from_numpy(steps)
 
         val = _validate(layout, w, rm, rv, source, sel, val_pad[order], n_val[order])
-        counted = fused_steps if isinstance(step, FusedStep) else adam.steps()
         flat[sel_dev], exp_avg[sel_dev], exp_avg_sq[sel_dev], adam_steps[order] = w, ea, eas, counted
-        run_mean[:, sel_dev], run_var[:, sel_dev], n_batches[sel] = rm, rv, nb
+        run_mean[:, sel_dev], run_var[:, sel_dev] = rm, rv
         improved = []
-        losses = loss_sum.cpu().numpy()
         for j, m in enumerate(order):
             history[m]["train_loss"].append(float(losses[j]) / int(steps[j]))
             history[m]["val_loss"].append(float(val[j]))
@@ -297,6 +279,34 @@ def _train_batched(pool_x: np.ndarray, pool_y: np.ndarray, jobs: list[ModelJob],
     best = {name: t.cpu() for name, t in best.items()}
     return [_export(layout, best, m, source.standardizers[m], history[m], int(best_epoch[m]), float(best_val[m]),
                     bool(stopped_early[m]), int(jobs[m].seed), config) for m in range(n_models)]
+
+
+def _torch_epoch(layout: ParamLayout, blocks: Blocks, config: TrainConfig, w: torch.Tensor, grad: torch.Tensor,
+                 ea: torch.Tensor, eas: torch.Tensor, rm: torch.Tensor, rv: torch.Tensor, rows: torch.Tensor,
+                 sizes: np.ndarray, active: np.ndarray, steps: np.ndarray, source: _RowSource, models: torch.Tensor,
+                 dropout_seeds: np.ndarray, step0: np.ndarray, adam_steps: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """One epoch of `train_step` calls with torch matmuls and Adam; returns each packed model's Adam step
+    count and its summed batch losses."""
+    k_all, batch = len(steps), config.batch_size
+    dtype, device = w.dtype, w.device
+    adam = _Adam(w, grad, ea, eas, adam_steps, steps, config)
+    params, grads = layout.unpack(w), layout.unpack(grad)
+    loss_sum = torch.zeros(k_all, dtype=_sum_dtype(device), device=device)
+    views: dict[int, tuple[Params, Params, StepRows]] = {}  # per active count: prefix views, full-batch rows
+    for s in range(int(steps[0])):
+        k, c = int(active[s]), s % GATHER_STEPS
+        if c == 0:
+            xc, yc = source.gather(rows[:k, s:s + GATHER_STEPS], models[:k])
+        keys = step_keys(dropout_seeds[:k], step0[:k] + np.uint64(s))
+        if k not in views:
+            views[k] = (params.prefix(k), grads.prefix(k), StepRows.of(np.full(k, batch), batch, dtype, device))
+        p_k, g_k, full_rows = views[k]
+        step_rows = full_rows if (sizes[:k, s] == batch).all() else StepRows.of(sizes[:k, s], batch, dtype, device)
+        loss = train_step(layout, blocks, p_k, g_k, xc[:k, c], yc[:k, c], step_rows, keys, rm[:, :k], rv[:, :k])
+        adam.step(k)
+        loss_sum[:k] += loss.to(loss_sum.dtype)
+    return adam.steps(), loss_sum.cpu().double().numpy()
 
 
 class _RowSource:

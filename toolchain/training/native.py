@@ -48,12 +48,12 @@ class NativeKernels:
     forward: dict[str, Any]  # ctypes function pointers
     backward: dict[str, Any]
     dropout_bits: Any
-    train_step: dict[str, Any]  # the fused step per dtype name; empty where the CPU cannot run it
+    train_epoch: dict[str, Any]  # an epoch of fused steps per dtype name; empty where the CPU cannot run it
     work_size: Any
 
     @property
     def step_path(self) -> str:
-        return "fused step" if self.train_step else "block kernels"
+        return "fused step" if self.train_epoch else "block kernels"
 
 
 @dataclass(frozen=True)
@@ -115,7 +115,7 @@ def _build(cc: list[str]) -> Path:
 
 
 def _bind(lib: ctypes.CDLL, path: Path) -> NativeKernels:
-    forward, backward, train_step = {}, {}, {}
+    forward, backward, train_epoch = {}, {}, {}
     lib.fcnn_fused_step_available.restype, lib.fcnn_fused_step_available.argtypes = _I, []
     fused = bool(lib.fcnn_fused_step_available())
     for name, real in (("float32", ctypes.c_float), ("float64", ctypes.c_double)):
@@ -128,16 +128,16 @@ def _bind(lib: ctypes.CDLL, path: Path) -> NativeKernels:
         bwd.argtypes = [_I, _I, _I, _P, _P, _P, _P, _P, _P, _P, _L, real, _P, _P, _P, _L]
         forward[name], backward[name] = fwd, bwd
         if fused:
-            step = getattr(lib, f"fcnn_train_step_{suffix}")
-            step.restype = None
-            step.argtypes = [_I, _I, _I, _I, _I, _P, _P, _P, _P, _P, _L, _P, _L, _P, _L, _P, _P, _P, _P, _U32, real,
-                             real, real, _P, _P, _L, _P, _D, _D, _D, _D, _P, _P]
-            train_step[name] = step
+            epoch = getattr(lib, f"fcnn_train_epoch_{suffix}")
+            epoch.restype = None
+            epoch.argtypes = [_I, _P, _I, _I, _I, _I, _I, _P, _P, _P, _P, _P, _L, _P, _L, _P, _L, _P, _P, _P, _P, _U32,
+                              real, real, real, _P, _P, _L, _P, _D, _D, _D, _D, _P, _P, _P]
+            train_epoch[name] = epoch
     bits = lib.fcnn_dropout_bits
     bits.restype, bits.argtypes = _U32, [ctypes.c_uint64, _U32]
     work = lib.fcnn_step_work_size
     work.restype, work.argtypes = _L, [_I, _I, _I, _I]
-    return NativeKernels(path=path, forward=forward, backward=backward, dropout_bits=bits, train_step=train_step,
+    return NativeKernels(path=path, forward=forward, backward=backward, dropout_bits=bits, train_epoch=train_epoch,
                          work_size=work)
 
 
@@ -152,7 +152,7 @@ def load() -> NativeStatus:
     try:
         path = _build(cc)
         kernels = _bind(ctypes.CDLL(str(path)), path)
-        detail = "" if kernels.train_step else ", the CPU has no AVX2 + FMA for the fused step"
+        detail = "" if kernels.train_epoch else ", the CPU has no AVX2 + FMA for the fused step"
         return NativeStatus(kernels, f"native {kernels.step_path} ({' '.join(cc)}, {path.name}{detail})")
     except (OSError, RuntimeError) as exc:  # RuntimeError: Path.home() without a home folder
         return NativeStatus(None, f"native kernels unavailable: {exc}")

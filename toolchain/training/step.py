@@ -8,9 +8,10 @@ That half has two implementations with one contract:
   dropout bits hashed in place (`dropout.py`): the fast path on a CPU;
 - `TorchBlocks`: the same arithmetic in torch operations, masks from `dropout.keep_mask`: the path on
   CUDA/MPS and without a C compiler.
-On x86-64 with AVX2 and FMA, `FusedStep` runs the whole step instead, Adam included, in one native
-call (`kernels/fcnn_step.inc`): per model the matmuls in the library's own register-tiled kernel and
-the same BatchNorm/ReLU/dropout contract, so a model's numbers stay in the core's caches.
+On x86-64 with AVX2 and FMA, `FusedEpoch` runs whole steps instead, Adam and the row gather included,
+a whole epoch in one native call (`kernels/fcnn_step.inc`): per model the matmuls in the library's own
+register-tiled kernel and the same BatchNorm/ReLU/dropout contract, so a model's numbers stay in the
+core's caches.
 A last, partial batch is padded to the batch size; `n_valid[m]` rows of model m's batch are in use and
 its padded rows carry no gradient. The Linear biases before BatchNorm only enter the running mean:
 their gradient is exactly zero (`trainer.PRE_NORM_NOTE`) and never written.
@@ -235,15 +236,16 @@ def train_step(layout: ParamLayout, blocks: Blocks, params: Params, grads: Param
     return loss
 
 
-class FusedStep:
-    """A whole training step of k models in one native call: forward, backward and Adam (in the order of
-    torch's fused Adam, each model with its own step count). The parameters, gradients and moments are
-    [M, size] rows (the first k updated), the running statistics [layer, M, width]."""
+class FusedEpoch:
+    """An epoch of training steps of many models in one native call (`kernels/fcnn_step.inc`): per step and
+    model the forward, backward and Adam (in the order of torch's fused Adam, each model with its own
+    step count), on rows it gathers and standardizes from the packed pool itself. The parameters,
+    gradients and moments are [M, size] rows, the running statistics [layer, M, width]."""
 
     def __init__(self, kernels: NativeKernels, layout: ParamLayout, dtype: torch.dtype, batch: int,
                  lr: float, betas: tuple[float, float], adam_eps: float) -> None:
-        self.fn = kernels.train_step[str(dtype).removeprefix("torch.")]
-        self.layout = layout
+        self.fn = kernels.train_epoch[str(dtype).removeprefix("torch.")]
+        self.layout, self.dtype = layout, dtype
         names = [f"blocks.{i}.{part}" for i in range(layout.n_layers)
                  for part in ("0.weight", "0.bias", "1.weight", "1.bias")] + ["head.weight", "head.bias"]
         self.slots = np.array([layout.slots[n][0] for n in names], dtype=np.int64)
@@ -252,26 +254,36 @@ class FusedStep:
         self.work = torch.empty(kernels.work_size(layout.n_layers, self.n_inputs, layout.width, batch), dtype=dtype)
         self.adam = (float(lr), float(betas[0]), float(betas[1]), float(adam_eps))
 
-    def __call__(self, k: int, w: torch.Tensor, grad: torch.Tensor, exp_avg: torch.Tensor, exp_avg_sq: torch.Tensor,
-                 pool: torch.Tensor, rows: torch.Tensor, mean: torch.Tensor, std: torch.Tensor, n_valid: np.ndarray,
-                 keys: np.ndarray, run_mean: torch.Tensor, run_var: torch.Tensor, adam_steps: np.ndarray,
-                 loss: torch.Tensor) -> None:
-        """Step the first k models on their batches: pool [N, width] packed rows (the inputs, then the
-        target), rows [>= k, B] int64 (each batch's pool rows, a partial one padded), mean / std
-        [>= k, 14] the models' standardization; n_valid [k] int32, keys [k] uint64, adam_steps [>= k]
-        float64 (incremented), loss [>= k] (each model's batch MSE before the update)."""
+    def __call__(self, active: np.ndarray, w: torch.Tensor, grad: torch.Tensor, exp_avg: torch.Tensor,
+                 exp_avg_sq: torch.Tensor, pool: torch.Tensor, rows: np.ndarray, mean: torch.Tensor, std: torch.Tensor,
+                 sizes: np.ndarray, keys: np.ndarray, run_mean: torch.Tensor, run_var: torch.Tensor,
+                 adam_steps: np.ndarray, loss_sum: np.ndarray) -> None:
+        """Run len(active) steps of the M packed models; step s trains the first active[s] of them.
+        pool [N, width] packed rows (the inputs, then the target); rows [M, steps, B] int64 (each
+        batch's pool rows, a partial one padded); mean / std [M, 14] the models' standardization;
+        sizes [steps, M] int32 the rows in use, keys [steps, M] uint64 the dropout keys; adam_steps [M]
+        float64 (incremented per step); loss_sum [M] float64 (+= each step's batch MSE)."""
         lay = self.layout
+        n_models, batch = w.shape[0], self.batch
         for t in (w, grad, exp_avg, exp_avg_sq, pool, mean, std):
             _contiguous(t)
-        if rows.dtype != torch.int64 or rows.stride(1) != 1:
-            raise ToolchainError("fused step: each batch's rows must be contiguous int64")  # a programming error
+        arrays = {"active": (active, np.int32), "rows": (rows, np.int64), "sizes": (sizes, np.int32),
+                  "keys": (keys, np.uint64), "adam_steps": (adam_steps, np.float64), "loss_sum": (loss_sum, np.float64)}
+        for name, (a, dtype) in arrays.items():  # programming errors, caught before C reads past an array
+            if a.dtype != dtype or not a.flags.c_contiguous:
+                raise ToolchainError(f"fused epoch: {name} must be a contiguous {np.dtype(dtype)} array")
+        n_steps = len(active)
+        if rows.shape != (n_models, n_steps, batch) or not sizes.shape == keys.shape == (n_steps, n_models):
+            raise ToolchainError("fused epoch: rows, sizes and keys do not match the models and steps")
         for t in (run_mean, run_var):
-            if t.stride(2) != 1 or t.stride(1) != lay.width:
-                raise ToolchainError("fused step: each model's running statistics must be a contiguous row")
+            if t.stride(2) != 1 or t.stride(1) != lay.width or t.shape[1] != n_models:
+                raise ToolchainError("fused epoch: each model's running statistics must be a contiguous row")
         lr, beta1, beta2, eps = self.adam
-        self.fn(k, lay.n_layers, self.n_inputs, lay.width, self.batch, self.slots.ctypes.data, w.data_ptr(),
-                grad.data_ptr(), exp_avg.data_ptr(), exp_avg_sq.data_ptr(), w.shape[1], pool.data_ptr(),
-                pool.shape[1], rows.data_ptr(), rows.stride(0), mean.data_ptr(), std.data_ptr(), n_valid.ctypes.data,
-                keys.ctypes.data, lay.keep_threshold, lay.keep_scale, lay.bn_eps, lay.bn_momentum,
-                run_mean.data_ptr(), run_var.data_ptr(), run_mean.stride(0), adam_steps.ctypes.data, lr, beta1,
-                beta2, eps, loss.data_ptr(), self.work.data_ptr())
+        loss = torch.empty(n_models, dtype=self.dtype)
+        self.fn(n_steps, active.ctypes.data, n_models, lay.n_layers, self.n_inputs, lay.width, batch,
+                self.slots.ctypes.data, w.data_ptr(), grad.data_ptr(), exp_avg.data_ptr(), exp_avg_sq.data_ptr(),
+                w.shape[1], pool.data_ptr(), pool.shape[1], rows.ctypes.data, n_steps * batch, mean.data_ptr(),
+                std.data_ptr(), sizes.ctypes.data, keys.ctypes.data, lay.keep_threshold, lay.keep_scale, lay.bn_eps,
+                lay.bn_momentum, run_mean.data_ptr(), run_var.data_ptr(), run_mean.stride(0),
+                adam_steps.ctypes.data, lr, beta1, beta2, eps, loss_sum.ctypes.data, loss.data_ptr(),
+                self.work.data_ptr())

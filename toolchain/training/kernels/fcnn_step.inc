@@ -297,6 +297,10 @@ TARGET_FMA void NAME(fcnn_train_step)(int k, int L, int I, int F, int B, const l
         REAL *wm = w + m * P, *gm = grad + m * P;
         const int n = n_valid[m];
         const REAL inv_n = (REAL)1 / (REAL)n;
+        if (m + 1 < k) /* the next model's rows are random pool rows: start their cache misses now */
+            for (int j = 0; j < B; j++)
+                for (long e = 0; e < width; e += 64 / (long)sizeof(REAL))
+                    __builtin_prefetch(pool + rows[(m + 1) * rows_stride + j] * width + e);
         NAME(gather)(B, I, pool, width, rows + m * rows_stride, mean_x + (long)m * I, std_x + (long)m * I, xm, ym);
 
         NAME(transpose)(B, I, xm, I, xt);
@@ -345,5 +349,28 @@ TARGET_FMA void NAME(fcnn_train_step)(int k, int L, int I, int F, int B, const l
         }
         adam_t[m] += 1;
         NAME(adam_row)(P, wm, gm, m1 + m * P, m2 + m * P, adam_t[m], lr, beta1, beta2, adam_eps);
+    }
+}
+
+/* An epoch of fcnn_train_step calls: step s trains the first active[s] of k_all models (the models
+ * still having batches, a prefix). rows [k_all, rows_stride / B, B]: model m's batch of step s at
+ * rows + m * rows_stride + s * B; sizes and keys [n_steps, k_all]: each step's rows in use and
+ * dropout keys. loss_sum [k_all] += each step's batch MSE (in double); loss: k_all elements of scratch. */
+TARGET_FMA void NAME(fcnn_train_epoch)(int n_steps, const int32_t *active, int k_all, int L, int I, int F, int B,
+                                       const long *slots, REAL *w, REAL *grad, REAL *m1, REAL *m2, long P,
+                                       const REAL *pool, long width, const int64_t *rows, long rows_stride,
+                                       const REAL *mean_x, const REAL *std_x, const int32_t *sizes,
+                                       const uint64_t *keys, uint32_t threshold, REAL keep_scale, REAL bn_eps,
+                                       REAL momentum, REAL *run_mean, REAL *run_var, long layer_stride,
+                                       double *adam_t, double lr, double beta1, double beta2, double adam_eps,
+                                       double *loss_sum, REAL *loss, REAL *work)
+{
+    for (int s = 0; s < n_steps; s++) {
+        const int k = active[s];
+        NAME(fcnn_train_step)(k, L, I, F, B, slots, w, grad, m1, m2, P, pool, width, rows + (long)s * B, rows_stride,
+                              mean_x, std_x, sizes + (long)s * k_all, keys + (long)s * k_all, threshold, keep_scale,
+                              bn_eps, momentum, run_mean, run_var, layer_stride, adam_t, lr, beta1, beta2, adam_eps,
+                              loss, work);
+        for (int m = 0; m < k; m++) loss_sum[m] += (double)loss[m];
     }
 }
