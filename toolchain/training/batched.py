@@ -243,15 +243,16 @@ def _train_batched(pool_x: np.ndarray, pool_y: np.ndarray, jobs: list[ModelJob],
             counted, losses = adam_steps[order], np.zeros(k_all)
             all_steps = step0[None, :] + np.arange(int(steps[0]), dtype=np.uint64)[:, None]
             keys = step_keys(np.broadcast_to(dropout_seeds[order], all_steps.shape), all_steps)
-            step(active.astype(np.int32), w, grad, ea, eas, source.xy, rows, source.mean[sel].contiguous(),
-                 source.std[sel].contiguous(), np.ascontiguousarray(sizes.T), keys, rm, rv, counted, losses)
+            x_mean, x_std = source.mean[sel].contiguous(), source.std[sel].contiguous()
+            step(active.astype(np.int32), w, grad, ea, eas, source.xy, rows, x_mean, x_std,
+                 np.ascontiguousarray(sizes.T), keys, rm, rv, counted, losses)
+            val = step.validate(w, rm, rv, source.xy, val_pad[order], n_val[order], x_mean, x_std)
         else:
             counted, losses = _torch_epoch(layout, step, config, w, grad, ea, eas, rm, rv, torch.from_numpy(rows),
                                            sizes, active, steps, source, sel, dropout_seeds[order], step0,
                                            adam_steps[order])
+            val = _validate(layout, w, rm, rv, source, sel, val_pad[order], n_val[order])
         n_batches[sel] += torch.from_numpy(steps)
-
-        val = _validate(layout, w, rm, rv, source, sel, val_pad[order], n_val[order])
         flat[sel_dev], exp_avg[sel_dev], exp_avg_sq[sel_dev], adam_steps[order] = w, ea, eas, counted
         run_mean[:, sel_dev], run_var[:, sel_dev] = rm, rv
         improved = []

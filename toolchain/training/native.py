@@ -49,7 +49,9 @@ class NativeKernels:
     backward: dict[str, Any]
     dropout_bits: Any
     train_epoch: dict[str, Any]  # an epoch of fused steps per dtype name; empty where the CPU cannot run it
+    eval_sse: dict[str, Any]  # the fused path's validation pass, likewise
     work_size: Any
+    eval_work_size: Any
 
     @property
     def step_path(self) -> str:
@@ -115,7 +117,7 @@ def _build(cc: list[str]) -> Path:
 
 
 def _bind(lib: ctypes.CDLL, path: Path) -> NativeKernels:
-    forward, backward, train_epoch = {}, {}, {}
+    forward, backward, train_epoch, eval_sse = {}, {}, {}, {}
     lib.fcnn_fused_step_available.restype, lib.fcnn_fused_step_available.argtypes = _I, []
     fused = bool(lib.fcnn_fused_step_available())
     for name, real in (("float32", ctypes.c_float), ("float64", ctypes.c_double)):
@@ -133,11 +135,18 @@ def _bind(lib: ctypes.CDLL, path: Path) -> NativeKernels:
             epoch.argtypes = [_I, _P, _I, _I, _I, _I, _I, _P, _P, _P, _P, _P, _L, _P, _L, _P, _L, _P, _P, _P, _P, _U32,
                               real, real, real, _P, _P, _L, _P, _D, _D, _D, _D, _P, _P, _P]
             train_epoch[name] = epoch
+            sse = getattr(lib, f"fcnn_eval_sse_{suffix}")
+            sse.restype = None
+            sse.argtypes = [_I, _I, _I, _I, _P, _P, _L, _P, _P, _L, real, _P, _L, _P, _L, _P, _P, _P, _P, _P]
+            eval_sse[name] = sse
     bits = lib.fcnn_dropout_bits
     bits.restype, bits.argtypes = _U32, [ctypes.c_uint64, _U32]
     work = lib.fcnn_step_work_size
     work.restype, work.argtypes = _L, [_I, _I, _I, _I]
+    eval_work = lib.fcnn_eval_work_size
+    eval_work.restype, eval_work.argtypes = _L, [_I, _I, _I]
     return NativeKernels(path=path, forward=forward, backward=backward, dropout_bits=bits, train_epoch=train_epoch,
+                         eval_sse=eval_sse, eval_work_size=eval_work,
                          work_size=work)
 
 

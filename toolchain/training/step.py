@@ -244,7 +244,8 @@ class FusedEpoch:
 
     def __init__(self, kernels: NativeKernels, layout: ParamLayout, dtype: torch.dtype, batch: int,
                  lr: float, betas: tuple[float, float], adam_eps: float) -> None:
-        self.fn = kernels.train_epoch[str(dtype).removeprefix("torch.")]
+        name = str(dtype).removeprefix("torch.")
+        self.fn, self.sse_fn = kernels.train_epoch[name], kernels.eval_sse[name]
         self.layout, self.dtype = layout, dtype
         names = [f"blocks.{i}.{part}" for i in range(layout.n_layers)
                  for part in ("0.weight", "0.bias", "1.weight", "1.bias")] + ["head.weight", "head.bias"]
@@ -252,7 +253,29 @@ class FusedEpoch:
         self.n_inputs = layout.slots["blocks.0.0.weight"][1][1]
         self.batch = batch
         self.work = torch.empty(kernels.work_size(layout.n_layers, self.n_inputs, layout.width, batch), dtype=dtype)
+        self.eval_work = torch.empty(kernels.eval_work_size(layout.n_layers, self.n_inputs, layout.width), dtype=dtype)
         self.adam = (float(lr), float(betas[0]), float(betas[1]), float(adam_eps))
+
+    def validate(self, w: torch.Tensor, run_mean: torch.Tensor, run_var: torch.Tensor, pool: torch.Tensor,
+                 rows: np.ndarray, n_rows: np.ndarray, mean: torch.Tensor, std: torch.Tensor) -> np.ndarray:
+        """Eval-mode MSE of each of the M packed models on its validation rows: rows [M, >= max(n_rows)]
+        int64 pool rows, n_rows [M]; the rest as for an epoch."""
+        lay = self.layout
+        for t in (w, pool, mean, std):
+            _contiguous(t)
+        for t in (run_mean, run_var):
+            if t.stride(2) != 1 or t.stride(1) != lay.width or t.shape[1] != w.shape[0]:
+                raise ToolchainError("fused validation: each model's running statistics must be a contiguous row")
+        rows = np.ascontiguousarray(rows, dtype=np.int64)
+        n = np.ascontiguousarray(n_rows, dtype=np.int32)
+        if rows.shape[0] != w.shape[0] or len(n) != w.shape[0] or (rows.shape[1] < n).any():
+            raise ToolchainError("fused validation: rows do not match the models")
+        sse = np.zeros(w.shape[0])
+        self.sse_fn(w.shape[0], lay.n_layers, self.n_inputs, lay.width, self.slots.ctypes.data, w.data_ptr(),
+                    w.shape[1], run_mean.data_ptr(), run_var.data_ptr(), run_mean.stride(0), lay.bn_eps,
+                    pool.data_ptr(), pool.shape[1], rows.ctypes.data, rows.shape[1], n.ctypes.data, mean.data_ptr(),
+                    std.data_ptr(), sse.ctypes.data, self.eval_work.data_ptr())
+        return np.asarray(sse / n)
 
     def __call__(self, active: np.ndarray, w: torch.Tensor, grad: torch.Tensor, exp_avg: torch.Tensor,
                  exp_avg_sq: torch.Tensor, pool: torch.Tensor, rows: np.ndarray, mean: torch.Tensor, std: torch.Tensor,

@@ -23,6 +23,7 @@
 #define TARGET_FMA __attribute__((target("avx2,fma")))
 #define MR 5 /* rows of a matmul register tile: the hidden width 50 is 10 tiles */
 #define MASK __m256i
+#define EVAL_CHUNK 256 /* validation rows per pass of fcnn_eval_sse */
 #else
 #define FUSED_STEP 0
 #endif
@@ -72,6 +73,18 @@ long fcnn_step_work_size(int L, int I, int F, int B)
 {
     const long wide = I > F ? I : F;
     return (long)I * B + 2L * L * F * B + 2L * L * F + wide * B + 2L * F * B + 3L * B + (long)B * I;
+}
+
+/* Elements of fcnn_eval_sse's work buffer (fcnn_step.inc). */
+long fcnn_eval_work_size(int L, int I, int F)
+{
+#if FUSED_STEP
+    const long wide = I > F ? I : F, chunk = EVAL_CHUNK;
+    return (long)F * (I + (L - 1L) * F) + (long)L * F + chunk * I + chunk + wide * chunk + (long)F * chunk;
+#else
+    (void)L, (void)I, (void)F;
+    return 0;
+#endif
 }
 
 #define REAL float

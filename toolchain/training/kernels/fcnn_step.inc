@@ -374,3 +374,67 @@ TARGET_FMA void NAME(fcnn_train_epoch)(int n_steps, const int32_t *active, int k
         for (int m = 0; m < k; m++) loss_sum[m] += (double)loss[m];
     }
 }
+
+/* Eval-mode squared errors of k models on their validation rows, for early stopping: BatchNorm with
+ * the running statistics folded into each Linear layer (W' = W * scale, shift = beta + (b - mean) * scale,
+ * as batched._eval_forward), no dropout. rows [k, rows_stride]: model m's n_rows[m] pool rows; the
+ * other arguments as fcnn_train_step. sse [k] = sum over the rows of (pred - y)^2 in double.
+ * work: fcnn_eval_work_size() elements. */
+TARGET_FMA void NAME(fcnn_eval_sse)(int k, int L, int I, int F, const long *slots, const REAL *w, long P,
+                                    const REAL *run_mean, const REAL *run_var, long layer_stride, REAL bn_eps,
+                                    const REAL *pool, long width, const int64_t *rows, long rows_stride,
+                                    const int32_t *n_rows, const REAL *mean_x, const REAL *std_x, double *sse,
+                                    REAL *work)
+{
+    enum { C = EVAL_CHUNK };
+    const int wide = I > F ? I : F;
+    REAL *folded = work;                              /* the layers' W', F x (I + (L - 1) F) */
+    REAL *shift = folded + (long)F * (I + (L - 1) * F); /* [L, F] */
+    REAL *xb = shift + (long)L * F;                   /* [C, I] */
+    REAL *yb = xb + (long)C * I;                      /* [C] */
+    REAL *h = yb + C;                                 /* [wide, C] */
+    REAL *z = h + (long)wide * C;                     /* [F, C] */
+    for (int m = 0; m < k; m++) {
+        const REAL *wm = w + m * P;
+        long offset = 0;
+        for (int i = 0; i < L; i++) {
+            const int n_in = i == 0 ? I : F;
+            const REAL *rm = run_mean + i * layer_stride + (long)m * F, *rv = run_var + i * layer_stride + (long)m * F;
+            const REAL *W = wm + slots[4 * i], *b = wm + slots[4 * i + 1];
+            const REAL *gamma = wm + slots[4 * i + 2], *beta = wm + slots[4 * i + 3];
+            for (int f = 0; f < F; f++) {
+                const REAL scale = gamma[f] / SQRT(rv[f] + bn_eps);
+                shift[i * F + f] = beta[f] + (b[f] - rm[f]) * scale;
+                for (int c = 0; c < n_in; c++) folded[offset + (long)f * n_in + c] = W[(long)f * n_in + c] * scale;
+            }
+            offset += (long)F * n_in;
+        }
+        double total = 0;
+        for (int start = 0; start < n_rows[m]; start += C) {
+            const int n = n_rows[m] - start < C ? n_rows[m] - start : C;
+            NAME(gather)(n, I, pool, width, rows + m * rows_stride + start, mean_x + (long)m * I, std_x + (long)m * I,
+                         xb, yb);
+            NAME(transpose)(n, I, xb, I, h);  /* h [I, n] */
+            offset = 0;
+            for (int i = 0; i < L; i++) {
+                const int n_in = i == 0 ? I : F;
+                NAME(gemm)(F, n, n_in, folded + offset, n_in, 1, h, n, z, n);
+                for (int f = 0; f < F; f++) {
+                    const VEC s = VSET1(shift[i * F + f]);
+                    for (int j = 0; j < n; j += VL) {
+                        const VEC v = VADD(s, NAME(load_part)(z + (long)f * n + j, n - j));
+                        NAME(store_part)(h + (long)f * n + j, n - j, VMAX(v, VZERO()));
+                    }
+                }
+                offset += (long)F * n_in;
+            }
+            NAME(gemm)(1, n, F, wm + slots[4 * L], 1, 1, h, n, z, n);
+            const REAL head_b = wm[slots[4 * L + 1]];
+            for (int j = 0; j < n; j++) {
+                const REAL d = (head_b + z[j]) - yb[j];
+                total += (double)(d * d);
+            }
+        }
+        sse[m] = total;
+    }
+}
