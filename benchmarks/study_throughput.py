@@ -11,12 +11,12 @@ every row is seen once per epoch). Reported: wall time, training rows per second
 resident memory of the process. The goal of the paper's full study (<= 20 min, >= 30 % of the peak) is
 checked against these numbers: a full study is about 28 to 100 of these epochs.
 
---profile runs the same epoch under cProfile and adds where the time went: the fused native step (its
-one call per step: every model's matmuls, BatchNorm/ReLU/dropout and Adam), or, on the other paths, the
-matmuls (torch.bmm and baddbmm), the native BatchNorm/ReLU/dropout kernels forward and backward, Adam,
-and on both the row gathers
-(index_select and standardization), the validation pass, and the rest (Python and the small torch
-ops of the step). cProfile's own cost lands in "rest", so the run is slower than without it.
+--profile runs the same epoch under cProfile and adds where the time went: the fused native epoch (one
+call: every step's row gathers, matmuls, BatchNorm/ReLU/dropout and Adam for every model), or, on the
+other paths, the matmuls (torch.bmm and baddbmm), the native BatchNorm/ReLU/dropout kernels forward
+and backward, Adam and the row gathers; on every path the validation pass, the standardizers' fit,
+the epoch shuffles, and the rest (Python and small torch ops). cProfile's own cost lands in "rest", so
+the run is slower than without it.
 """
 
 from __future__ import annotations
@@ -95,7 +95,9 @@ def time_split(stats: pstats.Stats, wall: float) -> dict[str, float]:
         "Adam (fused kernel)": whole("~", "<built-in method torch._fused_adam_>"),
         "row gathers (training)": own("batched.py", "gather", cumulative=True),
         "dropout keys, step rows": whole("dropout.py", "step_keys") + whole("step.py", "of"),
-        "validation pass": whole("batched.py", "_validate"),
+        "validation pass": whole("batched.py", "_validate") + whole("step.py", "validate"),
+        "standardizers (fit on each model's rows)": whole("model.py", "fit"),
+        "epoch batches (shuffles)": whole("trainer.py", "epoch_batches"),
     }
     parts["rest (Python, small torch ops, cProfile)"] = wall - sum(parts.values())
     return {part: round(seconds, 1) for part, seconds in parts.items()}

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import platform
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
@@ -65,3 +67,33 @@ def test_unwritable_cache_names_the_setting(tmp_path, monkeypatch: pytest.Monkey
     monkeypatch.setenv("TOOLCHAIN_CACHE_DIR", str(blocker / "cache"))
     status = native.load()
     assert status.kernels is None and "TOOLCHAIN_CACHE_DIR" in status.reason
+
+
+@pytest.mark.skipif(platform.machine() != "x86_64" or not Path("/proc/cpuinfo").is_file(),
+                    reason="the fused step is built for x86-64; /proc/cpuinfo names the CPU's features on Linux")
+def test_the_fused_step_is_used_exactly_where_the_cpu_has_avx2_and_fma() -> None:
+    flags = set(next(line for line in Path("/proc/cpuinfo").read_text().splitlines()
+                     if line.startswith("flags")).split(":", 1)[1].split())
+    status = native.load()
+    assert status.kernels is not None, status.reason
+    expected = "fused step" if {"avx2", "fma"} <= flags else "block kernels"
+    assert status.path == expected and f"native {expected}" in status.reason
+    assert bool(status.kernels.train_epoch) == bool(status.kernels.eval_sse) == (expected == "fused step")
+
+
+def test_without_kernels_the_path_is_torch_ops(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("TOOLCHAIN_NATIVE_KERNELS", "0")
+    assert native.load().path == "torch ops"
+
+
+def test_the_block_kernels_can_be_chosen(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("TOOLCHAIN_NATIVE_KERNELS", "blocks")
+    status = native.load()
+    assert status.kernels is not None and status.path == "block kernels", status.reason
+    assert "TOOLCHAIN_NATIVE_KERNELS=blocks" in status.reason and not status.kernels.eval_sse
+
+
+def test_an_unknown_setting_is_named(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("TOOLCHAIN_NATIVE_KERNELS", "fast")
+    status = native.load()
+    assert status.kernels is None and "TOOLCHAIN_NATIVE_KERNELS='fast'" in status.reason

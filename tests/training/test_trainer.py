@@ -8,7 +8,7 @@ import torch
 
 from toolchain.errors import ToolchainError
 from toolchain.training import TrainConfig, train_model, trainer
-from toolchain.training.model import FCNN
+from toolchain.training.model import FCNN, Standardizer
 from toolchain.training.trainer import epoch_batches, init_fcnn
 
 
@@ -115,3 +115,14 @@ def test_epoch_batches_partition_the_rows(n: int) -> None:
     used = np.concatenate([r[:s] for r, s in zip(rows, sizes)])
     np.testing.assert_array_equal(np.sort(used), np.arange(n))
     assert (sizes[:-2] == 64).all()
+
+
+def test_standardizer_is_numpys_mean_and_std() -> None:
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(10_001, 14)) * rng.uniform(0.1, 300, size=14) + rng.uniform(-50, 50, size=14)
+    x[:, 5] = 2.5  # a constant input keeps std 1 (no division by zero)
+    fitted = Standardizer.fit(x)
+    np.testing.assert_allclose(fitted.mean, x.mean(axis=0), rtol=1e-15, atol=0)
+    expected_std = x.std(axis=0)
+    expected_std[5] = 1.0
+    np.testing.assert_allclose(fitted.std, expected_std, rtol=1e-15, atol=0)

@@ -76,7 +76,7 @@ def _train_group(pool_x: np.ndarray, pool_y: np.ndarray, jobs: list[ModelJob], c
     if device == "cpu" and native.path != driver_path:
         raise ToolchainError(f"Ray worker {socket.gethostname()}: {native.reason}, where the driver runs the "
                              f"{driver_path}; give every machine the same compiler and CPU features (AVX2 + FMA for "
-                             "the fused step), or set TOOLCHAIN_NATIVE_KERNELS=0 everywhere")
+                             "the fused step), or set TOOLCHAIN_NATIVE_KERNELS=blocks (or 0) everywhere")
     return train_batched(pool_x, pool_y, jobs, config, progress=None, device=device)
 
 

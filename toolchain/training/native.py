@@ -11,9 +11,9 @@ The library is cached under `$TOOLCHAIN_CACHE_DIR` (default `$XDG_CACHE_HOME/too
 `~/.cache/toolchain`) by a hash of its source, compiler, flags and the machine's architecture, written
 to a temporary name and renamed, so concurrent processes (Ray workers, parallel tests) never load a
 half-written file. `$CC` may carry flags (`ccache gcc`). Without a compiler, with
-`TOOLCHAIN_NATIVE_KERNELS=0`, or when the build fails, `load()` returns a `NativeStatus` without kernels
-and with the reason; the trainer then runs the same step in torch operations (slower on a CPU, the
-path on CUDA/MPS).
+`TOOLCHAIN_NATIVE_KERNELS=0` (or an unknown setting), or when the build fails, `load()` returns a
+`NativeStatus` without kernels and with the reason; the trainer then runs the same step in torch
+operations (slower on a CPU, the path on CUDA/MPS).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ import shlex
 import shutil
 import subprocess
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -150,10 +150,20 @@ def _bind(lib: ctypes.CDLL, path: Path) -> NativeKernels:
                          work_size=work)
 
 
+SETTINGS = ("1", "blocks", "0")  # TOOLCHAIN_NATIVE_KERNELS: the best path, block kernels only, none
+
+
 @cache
 def load() -> NativeStatus:
-    """The native kernels, built if needed; without them (and with the reason) where they cannot be."""
-    if os.environ.get("TOOLCHAIN_NATIVE_KERNELS", "1") == "0":
+    """The native kernels, built if needed; without them (and with the reason) where they cannot be.
+
+    TOOLCHAIN_NATIVE_KERNELS=blocks keeps the block kernels but not the fused step (to reproduce models
+    trained on that path bit for bit, or to match Ray workers without AVX2 + FMA); =0 uses none."""
+    setting = os.environ.get("TOOLCHAIN_NATIVE_KERNELS", "1")
+    if setting not in SETTINGS:
+        return NativeStatus(None, f"TOOLCHAIN_NATIVE_KERNELS={setting!r} is not one of {', '.join(SETTINGS)}: "
+                                  "native kernels off")
+    if setting == "0":
         return NativeStatus(None, "native kernels off (TOOLCHAIN_NATIVE_KERNELS=0)")
     cc = _compiler()
     if cc is None:
@@ -161,7 +171,11 @@ def load() -> NativeStatus:
     try:
         path = _build(cc)
         kernels = _bind(ctypes.CDLL(str(path)), path)
-        detail = "" if kernels.train_epoch else ", the CPU has no AVX2 + FMA for the fused step"
-        return NativeStatus(kernels, f"native {kernels.step_path} ({' '.join(cc)}, {path.name}{detail})")
     except (OSError, RuntimeError) as exc:  # RuntimeError: Path.home() without a home folder
         return NativeStatus(None, f"native kernels unavailable: {exc}")
+    if setting == "blocks":
+        kernels = replace(kernels, train_epoch={}, eval_sse={})
+        detail = ", TOOLCHAIN_NATIVE_KERNELS=blocks"
+    else:
+        detail = "" if kernels.train_epoch else ", the CPU has no AVX2 + FMA for the fused step"
+    return NativeStatus(kernels, f"native {kernels.step_path} ({' '.join(cc)}, {path.name}{detail})")
