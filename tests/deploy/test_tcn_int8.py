@@ -8,7 +8,12 @@ import pandas as pd
 import pytest
 import torch
 
+from toolchain.deploy.onnx_float import save
+from toolchain.deploy.onnx_qdq import OUTPUT_Q_NAME
 from toolchain.deploy.tcn_int8 import GoldenStream, fold_tcn, golden_windows, quantize_tcn
+from toolchain.deploy.tcn_onnx import WINDOW_NAME, export_tcn_float, export_tcn_qdq
+from toolchain.deploy.verification import QDQ_MAX_STEPS, QDQ_MIN_EQUAL
+from toolchain.deploy.verify import IntCompare, onnx_predict
 from toolchain.errors import ToolchainError
 from toolchain.interface import N_INPUTS, default_scaling
 from toolchain.training.batched import ModelJob
@@ -92,3 +97,39 @@ def test_only_a_tree_shaped_tcn_is_deployed():
     trained = TrainedTCN(model, Standardizer(np.zeros(N_INPUTS), np.ones(N_INPUTS)), {}, 1, 0.0, False, 0)
     with pytest.raises(ToolchainError, match="only a tree-shaped TCN is deployed"):
         fold_tcn(trained)
+
+
+# ONNX: the window as input, float and QDQ (toolchain/deploy/tcn_onnx.py)
+
+
+def test_float_onnx_takes_the_window_and_computes_the_tcn(trained, tmp_path):
+    folded = fold_tcn(trained)
+    model = export_tcn_float(folded, fingerprint="test", task_set=["walk"])
+    dims = [d.dim_value or d.dim_param for d in model.graph.input[0].type.tensor_type.shape.dim]
+    assert model.graph.input[0].name == WINDOW_NAME and dims == ["N", CONFIG.window, N_INPUTS]
+    props = {p.key: p.value for p in model.metadata_props}
+    assert props["model"] == "tcn" and props["window"] == str(CONFIG.window) and props["dilations"] == "1,2,4,8"
+    physical = default_scaling().to_physical(windows_of(raw_sequence(500, 6), CONFIG.window))
+    got = onnx_predict(save(model, tmp_path / "tcn.onnx"), physical, input_name=WINDOW_NAME)
+    np.testing.assert_allclose(got, folded.predict(physical), rtol=1e-4, atol=1e-5)
+    later = physical.copy()
+    later[:, -1] += 1.0  # the newest sample is the one the output is for: it must move it
+    assert not np.allclose(onnx_predict(tmp_path / "tcn.onnx", later, input_name=WINDOW_NAME), got)
+
+
+def test_qdq_onnx_follows_the_golden_model(trained, quantized, tmp_path):
+    folded = fold_tcn(trained)
+    path = save(export_tcn_qdq(quantized, folded, fingerprint="test", task_set=["walk"]), tmp_path / "tcn_qdq.onnx")
+    raw = windows_of(raw_sequence(3000, 7), CONFIG.window)
+    physical = default_scaling().to_physical(raw)  # what the firmware sees
+    got = IntCompare.of(onnx_predict(path, physical, output=OUTPUT_Q_NAME, fuse_int8=False, input_name=WINDOW_NAME),
+                        golden_windows(quantized, raw))
+    # ONNX Runtime requantizes in float and rounds half to even, the golden model by integer multiplier
+    assert got.max_steps <= QDQ_MAX_STEPS and got.frac_equal >= QDQ_MIN_EQUAL, got
+
+
+def test_qdq_export_refuses_a_quantized_tcn_of_another_shape(trained, quantized):
+    other = fold_tcn(trained)
+    other = type(other)(other.layers[1:], other.mean, other.std, other.config)
+    with pytest.raises(ToolchainError, match="different shapes"):
+        export_tcn_qdq(quantized, other, fingerprint="test", task_set=[])

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 import onnx
@@ -48,21 +49,30 @@ def const(name: str, array: np.ndarray) -> TensorProto:
     return numpy_helper.from_array(np.ascontiguousarray(array), name=name)
 
 
-def standardize_nodes(folded: FoldedModel) -> tuple[list[onnx.NodeProto], list[TensorProto], str]:
-    """sensors -> (sensors - mean) / std; returns nodes, initializers and the output tensor name."""
+class Standardized(Protocol):
+    """What the graph's standardization reads (a FoldedModel, a FoldedTCN)."""
+
+    @property
+    def mean(self) -> np.ndarray: ...
+
+    @property
+    def std(self) -> np.ndarray: ...
+
+
+def standardize_nodes(folded: Standardized, source: str = INPUT_NAME
+                      ) -> tuple[list[onnx.NodeProto], list[TensorProto], str]:
+    """source -> (source - mean) / std; returns nodes, initializers and the output tensor name."""
     inits = [const("std_mean", folded.mean.astype(np.float32)), const("std_std", folded.std.astype(np.float32))]
-    nodes = [helper.make_node("Sub", [INPUT_NAME, "std_mean"], ["centered"], name="standardize_sub"),
+    nodes = [helper.make_node("Sub", [source, "std_mean"], ["centered"], name="standardize_sub"),
              helper.make_node("Div", ["centered", "std_std"], ["standardized"], name="standardize_div")]
     return nodes, inits, "standardized"
 
 
-def finish_model(graph_name: str, nodes: list, inits: list, outputs: list,
-                 props: dict[str, str], doc: str) -> onnx.ModelProto:
-    graph = helper.make_graph(
-        nodes, graph_name,
-        [helper.make_tensor_value_info(INPUT_NAME, TensorProto.FLOAT, ["N", len(INPUT_COLUMNS)])],
-        outputs, initializer=inits,
-    )
+def finish_model(graph_name: str, nodes: list, inits: list, outputs: list, props: dict[str, str], doc: str,
+                 inputs: list | None = None) -> onnx.ModelProto:
+    """The checked model; its input is "sensors" [N, 14] unless `inputs` says otherwise."""
+    inputs = inputs or [helper.make_tensor_value_info(INPUT_NAME, TensorProto.FLOAT, ["N", len(INPUT_COLUMNS)])]
+    graph = helper.make_graph(nodes, graph_name, inputs, outputs, initializer=inits)
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", OPSET)],
                               producer_name="hipmoment-toolchain", producer_version=__version__,
                               doc_string=doc)

@@ -19,12 +19,12 @@ from onnx import TensorProto, helper
 
 from toolchain.deploy.fold import FoldedModel
 from toolchain.deploy.onnx_float import OUTPUT_NAME, const, finish_model, metadata, standardize_nodes
-from toolchain.deploy.qmodel import QuantizedModel
+from toolchain.deploy.qmodel import QuantizedDense, QuantizedModel
 
 OUTPUT_Q_NAME = "hip_moment_q"
 
 
-def _q_dq(nodes: list, inits: list, x: str, name: str, scale: float, zp: int, dq_out: str) -> str:
+def q_dq(nodes: list, inits: list, x: str, name: str, scale: float, zp: int, dq_out: str) -> str:
     """x -> QuantizeLinear -> (int8 tensor `name`_q) -> DequantizeLinear -> dq_out; returns the int8 name."""
     inits += [const(f"{name}_scale", np.array(scale, dtype=np.float32)),
               const(f"{name}_zp", np.array(zp, dtype=np.int8))]
@@ -35,39 +35,45 @@ def _q_dq(nodes: list, inits: list, x: str, name: str, scale: float, zp: int, dq
     return f"{name}_q"
 
 
+def qdq_dense_nodes(nodes: list, inits: list, k: int, layer: QuantizedDense, x: str, relu: bool) -> str:
+    """Layer k on the dequantized activations x: Gemm(DQ(int8 weights), DQ(int32 bias)) [-> Relu];
+    returns its float output's name (to be quantized by the caller)."""
+    w_scale = layer.weight_scales.astype(np.float32)
+    # QDQ subtracts the input zero point in DequantizeLinear, so the bias is the one before the
+    # zero point was folded into it: bias + z_x * sum_i w[o, i].
+    bias = layer.bias.astype(np.int64) + layer.input_zp * layer.weights.astype(np.int64).sum(axis=1)
+    b_scale = (np.float64(layer.input_scale) * layer.weight_scales).astype(np.float32)
+    inits += [const(f"fc{k}_w_q", layer.weights.astype(np.int8)),
+              const(f"fc{k}_w_scale", w_scale),
+              const(f"fc{k}_w_zp", np.zeros(layer.out_dim, dtype=np.int8)),
+              const(f"fc{k}_b_q", bias.astype(np.int32)),
+              const(f"fc{k}_b_scale", b_scale),
+              const(f"fc{k}_b_zp", np.zeros(layer.out_dim, dtype=np.int32))]
+    nodes += [
+        helper.make_node("DequantizeLinear", [f"fc{k}_w_q", f"fc{k}_w_scale", f"fc{k}_w_zp"], [f"fc{k}_w"],
+                         name=f"fc{k}_w_dequantize", axis=0),
+        helper.make_node("DequantizeLinear", [f"fc{k}_b_q", f"fc{k}_b_scale", f"fc{k}_b_zp"], [f"fc{k}_b"],
+                         name=f"fc{k}_b_dequantize", axis=0),
+        helper.make_node("Gemm", [x, f"fc{k}_w", f"fc{k}_b"], [f"fc{k}"], name=f"fc{k}", transB=1),
+    ]
+    if not relu:
+        return f"fc{k}"
+    nodes.append(helper.make_node("Relu", [f"fc{k}"], [f"relu{k}"], name=f"relu{k}"))
+    return f"relu{k}"
+
+
 def export_qdq(qmodel: QuantizedModel, folded: FoldedModel, *, fingerprint: str,
                task_set: Sequence[str]) -> onnx.ModelProto:
     """The int8 model as a QDQ graph (opset 17, per-channel weight quantization on axis 0)."""
     nodes, inits, x = standardize_nodes(folded)
     l0 = qmodel.layers[0]
-    _q_dq(nodes, inits, x, "act0", l0.input_scale, l0.input_zp, "act0_dq")
+    q_dq(nodes, inits, x, "act0", l0.input_scale, l0.input_zp, "act0_dq")
     x = "act0_dq"
     last = len(qmodel.layers) - 1
     for k, layer in enumerate(qmodel.layers):
-        w_scale = layer.weight_scales.astype(np.float32)
-        # QDQ subtracts the input zero point in DequantizeLinear, so the bias is the one before the
-        # zero point was folded into it: bias + z_x * sum_i w[o, i].
-        bias = layer.bias.astype(np.int64) + layer.input_zp * layer.weights.astype(np.int64).sum(axis=1)
-        b_scale = (np.float64(layer.input_scale) * layer.weight_scales).astype(np.float32)
-        inits += [const(f"fc{k}_w_q", layer.weights.astype(np.int8)),
-                  const(f"fc{k}_w_scale", w_scale),
-                  const(f"fc{k}_w_zp", np.zeros(layer.out_dim, dtype=np.int8)),
-                  const(f"fc{k}_b_q", bias.astype(np.int32)),
-                  const(f"fc{k}_b_scale", b_scale),
-                  const(f"fc{k}_b_zp", np.zeros(layer.out_dim, dtype=np.int32))]
-        nodes += [
-            helper.make_node("DequantizeLinear", [f"fc{k}_w_q", f"fc{k}_w_scale", f"fc{k}_w_zp"], [f"fc{k}_w"],
-                             name=f"fc{k}_w_dequantize", axis=0),
-            helper.make_node("DequantizeLinear", [f"fc{k}_b_q", f"fc{k}_b_scale", f"fc{k}_b_zp"], [f"fc{k}_b"],
-                             name=f"fc{k}_b_dequantize", axis=0),
-            helper.make_node("Gemm", [x, f"fc{k}_w", f"fc{k}_b"], [f"fc{k}"], name=f"fc{k}", transB=1),
-        ]
-        y = f"fc{k}"
-        if folded.layers[k].relu:
-            nodes.append(helper.make_node("Relu", [y], [f"relu{k}"], name=f"relu{k}"))
-            y = f"relu{k}"
+        y = qdq_dense_nodes(nodes, inits, k, layer, x, folded.layers[k].relu)
         dq_out = OUTPUT_NAME if k == last else f"act{k + 1}_dq"
-        q_name = _q_dq(nodes, inits, y, f"act{k + 1}", layer.output_scale, layer.output_zp, dq_out)
+        q_name = q_dq(nodes, inits, y, f"act{k + 1}", layer.output_scale, layer.output_zp, dq_out)
         x = dq_out
     nodes.append(helper.make_node("Identity", [q_name], [OUTPUT_Q_NAME], name="output_int8"))
     outputs = [helper.make_tensor_value_info(OUTPUT_NAME, TensorProto.FLOAT, ["N", 1]),

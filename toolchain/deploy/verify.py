@@ -42,7 +42,8 @@ def torch_predict_float64(trained: TrainedModel, x: np.ndarray) -> np.ndarray:
         return model(torch.from_numpy(z)).numpy()[:, 0]
 
 
-def onnx_predict(path: Path, x: np.ndarray, output: str = "hip_moment", fuse_int8: bool = True) -> np.ndarray:
+def onnx_predict(path: Path, x: np.ndarray, output: str = "hip_moment", fuse_int8: bool = True,
+                 input_name: str = "sensors") -> np.ndarray:
     """Run an ONNX file on physical inputs `x` with ONNX Runtime (1 thread: reproducible).
 
     `fuse_int8=False` stops at ORT's basic graph optimizations, so a QDQ graph runs as written
@@ -56,7 +57,7 @@ def onnx_predict(path: Path, x: np.ndarray, output: str = "hip_moment", fuse_int
     if not fuse_int8:
         opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_BASIC
     sess = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
-    return sess.run([output], {"sensors": np.asarray(x, dtype=np.float32)})[0][:, 0]
+    return sess.run([output], {input_name: np.asarray(x, dtype=np.float32)})[0][:, 0]
 
 
 def int8_dot_product_isa(cpuinfo: Path = Path("/proc/cpuinfo")) -> str | None:
