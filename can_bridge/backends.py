@@ -48,6 +48,17 @@ class Backend(Protocol):
     def predict(self, raw: np.ndarray) -> np.ndarray: ...  # int16 [N,14] -> float64 [N]
 
 
+@runtime_checkable
+class StatefulBackend(Backend, Protocol):
+    """A backend with memory (a temporal model): `infer` takes the next sample of a stream and uses the
+    last `window` samples; `reset()` starts a new stream. `predict` runs its rows as one stream from a
+    reset. The node resets it after every fault and holds torque for `window` samples (node.py)."""
+
+    window: int
+
+    def reset(self) -> None: ...
+
+
 class CBackend:
     """The host firmware library: batches through `toolchain.deploy.firmware.FirmwareLibrary`, one sample
     (the node's hot path) through the C entry points `fcnn_infer_s8` / `fcnn_infer_f32` bound once with

@@ -22,6 +22,13 @@ End-to-end checks, on the model of the AUTOSAR E2E receiver (docs/contracts.md):
   since it. Until then the node sends the estimate with zero torque and the fault's flag, or
   `recovering` once the faults are over.
 
+A stateful backend (a temporal model such as the TCN: `window` > 1 samples and `reset()`,
+`backends.StatefulBackend`) keeps its window of past samples between calls. Any fault breaks that
+history: the node resets the backend before the next sample goes in (a flagged sample: counter gap,
+resync, CRC or format failure; or the first sample after a stale spell or a backend fault), and torque
+needs max(recovery_samples, window) consecutive good samples, so the fail-safe holds it at zero until
+the window holds only samples after the fault (64 samples = 320 ms at 200 Hz for the default TCN).
+
 Frame accounting (so injected faults can be counted back exactly): frames are ranked in sending order
 (seq, then position in the sample). A frame is *duplicated* if its (frame, seq) was already received;
 *out of order* if exactly one frame that follows it arrived before it (two neighbours swapped); *late*
@@ -42,7 +49,7 @@ from dataclasses import dataclass
 import can
 import numpy as np
 
-from can_bridge.backends import HEARTBEAT_CODES, Backend
+from can_bridge.backends import HEARTBEAT_CODES, Backend, StatefulBackend
 from can_bridge.codec import CommandCodec, Frame, FrameCodec, SensorCodec
 from can_bridge.realtime import realtime_thread
 from toolchain.errors import ToolchainError
@@ -181,7 +188,12 @@ class InferenceNode:
         self._low = 2 if self.cfg.fd else 1  # payload index of the counter's low byte
         self._fd = self.cfg.fd
         self._ahead = self.cfg.max_counter_delta
-        self._recovery = self.cfg.recovery_samples
+        window = backend.window if isinstance(backend, StatefulBackend) else 1
+        if window < 1:
+            raise ToolchainError(f"node: backend {backend.label} has window {window}; it must be >= 1")
+        self._stateful = backend if isinstance(backend, StatefulBackend) and window > 1 else None
+        self._recovery = max(self.cfg.recovery_samples, window)
+        self._restart_window = False       # a stale spell or backend fault broke a stateful backend's history
         self._full = 1 if self.cfg.fd else (1 << len(self.codec.classic)) - 1
         self._per_sample = bin(self._full).count("1")
         self._period = 1.0 / self.cfg.sample_rate_hz
@@ -358,6 +370,9 @@ class InferenceNode:
         self._raw[:] = raw
         t0 = time.perf_counter_ns()
         try:
+            if self._stateful is not None and (flags or self._restart_window):
+                self._stateful.reset()  # its history is broken: the window starts again at this sample
+                self._restart_window = False
             moment = self.backend.infer(self._raw)
         except Exception:  # noqa: BLE001 - a failing backend must not take the loop down: fail safe instead
             moment = math.nan
@@ -366,6 +381,7 @@ class InferenceNode:
             c.backend_faults += 1
             flags |= self._f_backend
             moment = 0.0
+            self._restart_window = True
         if flags:
             self._good_run = 0
             self._e2e = _INVALID
@@ -446,6 +462,7 @@ class InferenceNode:
         if not self._in_stale:
             c.stale_events += 1
         self._in_stale = True
+        self._restart_window = True
         self._good_run = 0
         if self._e2e != _NODATA:
             self._e2e = _INVALID

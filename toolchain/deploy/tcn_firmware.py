@@ -9,6 +9,8 @@ QEMU and returns the int8 output of each of its samples and the stack one step u
 one steady-state sample (`tcn_timed_step`, past the window) and costs it in instructions and, with
 `m4_timing`, in cycles at zero wait states and with the weights in flash at 5 wait states.
 `reference_tcn()` is the seeded model the cost benchmark and the regression baseline measure.
+`build_tcn_host_library(qtcn, out_dir)` builds the same streaming step for this machine (a shared
+library with `fcnn_tcn_reset` / `fcnn_tcn_step`), for the HIL node's TCN backend.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from firmware_model import ROOT as FIRMWARE_ROOT
 from toolchain.deploy import firmware
 from toolchain.deploy.m4_timing import FLASH_168MHZ, ZERO_WAIT, disassemble, estimate
 from toolchain.deploy.m4_trace import trace_call
+from toolchain.deploy.tcn_header import emit_tcn_header
 from toolchain.deploy.tcn_int8 import QuantizedTCN, fold_tcn, quantize_tcn
 from toolchain.errors import ToolchainError
 from toolchain.interface import N_INPUTS, default_scaling
@@ -79,6 +82,28 @@ def build_tcn_m4_image(header: Path, out_dir: Path, extra_cflags: Sequence[str] 
     if done.returncode != 0:
         raise ToolchainError(f"building the Cortex-M4 TCN image against {header} failed:\n{done.stderr[-2000:]}")
     return elf
+
+
+HOST_SOURCES = ("tcn/fcnn_tcn.c", "src/fcnn_quantize_input.c", "src/fcnn_dense_s8.c")
+
+
+def build_tcn_host_library(qtcn: QuantizedTCN, out_dir: Path) -> Path:
+    """`out_dir/libfcnn_tcn.so`: the C streaming step of `qtcn` for this machine (its header written
+    beside it as fcnn_tcn_model.h), with the firmware's warnings as errors."""
+    cc = shutil.which("gcc") or shutil.which("cc")
+    if cc is None:
+        raise ToolchainError("no C compiler (gcc or cc) on PATH: install one to build the TCN's host library")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "fcnn_tcn_model.h").write_text(emit_tcn_header(qtcn, {"source": "build_tcn_host_library"}))
+    lib = out_dir / "libfcnn_tcn.so"
+    includes = [f"-I{FIRMWARE_ROOT / d}" for d in ("include", "src", "tcn")]
+    cmd = [cc, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-fPIC", "-shared", *includes,
+           f"-I{out_dir}", *(str(FIRMWARE_ROOT / s) for s in HOST_SOURCES), "-o", str(lib)]
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise ToolchainError(f"building the TCN host library in {out_dir} failed:\n{done.stderr[-2000:]}")
+    return lib
 
 
 def m4_input() -> np.ndarray:
