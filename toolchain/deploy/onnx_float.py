@@ -10,7 +10,7 @@ toolchain version. `check(model)` runs onnx.checker with full_check (shape infer
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Protocol
 
@@ -19,7 +19,7 @@ import onnx
 from onnx import TensorProto, helper, numpy_helper
 
 from toolchain import __version__
-from toolchain.deploy.fold import FoldedModel
+from toolchain.deploy.fold import FoldedLayer, FoldedModel
 from toolchain.errors import ToolchainError
 from toolchain.interface import INPUT_COLUMNS, INPUT_UNITS, TARGET_COLUMN, TARGET_UNIT
 
@@ -82,18 +82,27 @@ def finish_model(graph_name: str, nodes: list, inits: list, outputs: list, props
     return model
 
 
-def export_float(folded: FoldedModel, *, fingerprint: str, task_set: Sequence[str]) -> onnx.ModelProto:
-    """The folded float model as an ONNX graph taking physical units."""
-    nodes, inits, x = standardize_nodes(folded)
-    for k, layer in enumerate(folded.layers):
+def float_layer_nodes(nodes: list, inits: list, layers: Sequence[FoldedLayer], x: str,
+                      before: Callable[[int, str], str] | None = None) -> None:
+    """Gemm [-> Relu] per layer from x to "hip_moment"; `before(k, x)` may add nodes ahead of layer k
+    and return its input's name."""
+    for k, layer in enumerate(layers):
+        if before is not None:
+            x = before(k, x)
         inits += [const(f"fc{k}_weight", layer.weight.astype(np.float32)),
                   const(f"fc{k}_bias", layer.bias.astype(np.float32))]
-        y = OUTPUT_NAME if k == len(folded.layers) - 1 else f"fc{k}"
+        y = OUTPUT_NAME if k == len(layers) - 1 else f"fc{k}"
         nodes.append(helper.make_node("Gemm", [x, f"fc{k}_weight", f"fc{k}_bias"], [y], name=f"fc{k}", transB=1))
         x = y
         if layer.relu:
             nodes.append(helper.make_node("Relu", [x], [f"relu{k}"], name=f"relu{k}"))
             x = f"relu{k}"
+
+
+def export_float(folded: FoldedModel, *, fingerprint: str, task_set: Sequence[str]) -> onnx.ModelProto:
+    """The folded float model as an ONNX graph taking physical units."""
+    nodes, inits, x = standardize_nodes(folded)
+    float_layer_nodes(nodes, inits, folded.layers, x)
     out = helper.make_tensor_value_info(OUTPUT_NAME, TensorProto.FLOAT, ["N", 1])
     return finish_model("hip_moment_fcnn_float", nodes, inits, [out],
                         metadata(fingerprint, task_set, {"precision": "float32"}),

@@ -11,7 +11,7 @@ an integer multiplier and rounds half up, so outputs can differ by an int8 step:
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import onnx
@@ -62,22 +62,32 @@ def qdq_dense_nodes(nodes: list, inits: list, k: int, layer: QuantizedDense, x: 
     return f"relu{k}"
 
 
-def export_qdq(qmodel: QuantizedModel, folded: FoldedModel, *, fingerprint: str,
-               task_set: Sequence[str]) -> onnx.ModelProto:
-    """The int8 model as a QDQ graph (opset 17, per-channel weight quantization on axis 0)."""
-    nodes, inits, x = standardize_nodes(folded)
+def qdq_layer_nodes(nodes: list, inits: list, qmodel: QuantizedModel, relus: Sequence[bool], x: str,
+                    before: Callable[[int, str], str] | None = None) -> list[onnx.ValueInfoProto]:
+    """From the standardized x: quantize the input, then each layer's QDQ Gemm [-> Relu] and the
+    quantization of its output, to "hip_moment" and "hip_moment_q"; `before(k, x)` may add nodes ahead
+    of layer k and return its input's name. Returns the graph outputs."""
     l0 = qmodel.layers[0]
     q_dq(nodes, inits, x, "act0", l0.input_scale, l0.input_zp, "act0_dq")
     x = "act0_dq"
     last = len(qmodel.layers) - 1
     for k, layer in enumerate(qmodel.layers):
-        y = qdq_dense_nodes(nodes, inits, k, layer, x, folded.layers[k].relu)
+        if before is not None:
+            x = before(k, x)
+        y = qdq_dense_nodes(nodes, inits, k, layer, x, relus[k])
         dq_out = OUTPUT_NAME if k == last else f"act{k + 1}_dq"
         q_name = q_dq(nodes, inits, y, f"act{k + 1}", layer.output_scale, layer.output_zp, dq_out)
         x = dq_out
     nodes.append(helper.make_node("Identity", [q_name], [OUTPUT_Q_NAME], name="output_int8"))
-    outputs = [helper.make_tensor_value_info(OUTPUT_NAME, TensorProto.FLOAT, ["N", 1]),
-               helper.make_tensor_value_info(OUTPUT_Q_NAME, TensorProto.INT8, ["N", 1])]
+    return [helper.make_tensor_value_info(OUTPUT_NAME, TensorProto.FLOAT, ["N", 1]),
+            helper.make_tensor_value_info(OUTPUT_Q_NAME, TensorProto.INT8, ["N", 1])]
+
+
+def export_qdq(qmodel: QuantizedModel, folded: FoldedModel, *, fingerprint: str,
+               task_set: Sequence[str]) -> onnx.ModelProto:
+    """The int8 model as a QDQ graph (opset 17, per-channel weight quantization on axis 0)."""
+    nodes, inits, x = standardize_nodes(folded)
+    outputs = qdq_layer_nodes(nodes, inits, qmodel, [layer.relu for layer in folded.layers], x)
     return finish_model("hip_moment_fcnn_qdq", nodes, inits, outputs,
                         metadata(fingerprint, task_set, {"precision": "int8 QDQ",
                                                          "int8_output": OUTPUT_Q_NAME}),

@@ -12,14 +12,14 @@ QDQ (`onnx_float`, `onnx_qdq`); after the last convolution one position is left,
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import onnx
 from onnx import TensorProto, helper
 
-from toolchain.deploy.onnx_float import OUTPUT_NAME, const, finish_model, metadata, standardize_nodes
-from toolchain.deploy.onnx_qdq import OUTPUT_Q_NAME, q_dq, qdq_dense_nodes
+from toolchain.deploy.onnx_float import OUTPUT_NAME, const, finish_model, float_layer_nodes, metadata, standardize_nodes
+from toolchain.deploy.onnx_qdq import OUTPUT_Q_NAME, qdq_layer_nodes
 from toolchain.deploy.tcn_int8 import FoldedTCN, QuantizedTCN
 from toolchain.errors import ToolchainError
 from toolchain.interface import N_INPUTS
@@ -36,11 +36,19 @@ def _window_rows(folded: FoldedTCN) -> tuple[list[onnx.NodeProto], list[TensorPr
     return nodes + std_nodes, inits + std_inits, x, value
 
 
-def _taps(nodes: list, inits: list, x: str, i: int, width: int) -> str:
-    """Rows [N * L, C] -> [N * L / k, k * C]: k consecutive positions of one window side by side."""
-    inits.append(const(f"conv{i}_taps_shape", np.array([-1, width], dtype=np.int64)))
-    nodes.append(helper.make_node("Reshape", [x, f"conv{i}_taps_shape"], [f"conv{i}_taps"], name=f"conv{i}_taps"))
-    return f"conv{i}_taps"
+def _taps(nodes: list, inits: list, last: int, widths: Sequence[int]) -> Callable[[int, str], str]:
+    """Ahead of convolution i (not the head): rows [N * L, C] -> [N * L / k, k * C], k consecutive
+    positions of one window side by side."""
+
+    def before(i: int, x: str) -> str:
+        if i == last:
+            return x
+        inits.append(const(f"conv{i}_taps_shape", np.array([-1, widths[i]], dtype=np.int64)))
+        nodes.append(helper.make_node("Reshape", [x, f"conv{i}_taps_shape"], [f"conv{i}_taps"],
+                                      name=f"conv{i}_taps"))
+        return f"conv{i}_taps"
+
+    return before
 
 
 def _props(folded: FoldedTCN, fingerprint: str, task_set: Sequence[str], extra: dict[str, str]) -> dict[str, str]:
@@ -56,18 +64,8 @@ def _props(folded: FoldedTCN, fingerprint: str, task_set: Sequence[str], extra: 
 def export_tcn_float(folded: FoldedTCN, *, fingerprint: str, task_set: Sequence[str]) -> onnx.ModelProto:
     """The folded float TCN as an ONNX graph taking windows in physical units."""
     nodes, inits, x, window = _window_rows(folded)
-    last = len(folded.layers) - 1
-    for i, layer in enumerate(folded.layers):
-        if i < last:
-            x = _taps(nodes, inits, x, i, layer.weight.shape[1])
-        inits += [const(f"fc{i}_weight", layer.weight.astype(np.float32)),
-                  const(f"fc{i}_bias", layer.bias.astype(np.float32))]
-        y = OUTPUT_NAME if i == last else f"fc{i}"
-        nodes.append(helper.make_node("Gemm", [x, f"fc{i}_weight", f"fc{i}_bias"], [y], name=f"fc{i}", transB=1))
-        x = y
-        if layer.relu:
-            nodes.append(helper.make_node("Relu", [x], [f"relu{i}"], name=f"relu{i}"))
-            x = f"relu{i}"
+    widths = [layer.weight.shape[1] for layer in folded.layers]
+    float_layer_nodes(nodes, inits, folded.layers, x, _taps(nodes, inits, len(widths) - 1, widths))
     out = helper.make_tensor_value_info(OUTPUT_NAME, TensorProto.FLOAT, ["N", 1])
     return finish_model("hip_moment_tcn_float", nodes, inits, [out],
                         _props(folded, fingerprint, task_set, {"precision": "float32"}),
@@ -82,20 +80,9 @@ def export_tcn_qdq(qtcn: QuantizedTCN, folded: FoldedTCN, *, fingerprint: str,
     if len(qmodel.layers) != len(folded.layers) or qtcn.window != folded.config.window:
         raise ToolchainError("TCN QDQ export: the quantized and folded TCN have different shapes")
     nodes, inits, x, window = _window_rows(folded)
-    first = qmodel.layers[0]
-    q_dq(nodes, inits, x, "act0", first.input_scale, first.input_zp, "act0_dq")
-    x = "act0_dq"
-    last = len(qmodel.layers) - 1
-    for i, layer in enumerate(qmodel.layers):
-        if i < last:
-            x = _taps(nodes, inits, x, i, layer.in_dim)
-        y = qdq_dense_nodes(nodes, inits, i, layer, x, folded.layers[i].relu)
-        dq_out = OUTPUT_NAME if i == last else f"act{i + 1}_dq"
-        q_name = q_dq(nodes, inits, y, f"act{i + 1}", layer.output_scale, layer.output_zp, dq_out)
-        x = dq_out
-    nodes.append(helper.make_node("Identity", [q_name], [OUTPUT_Q_NAME], name="output_int8"))
-    outputs = [helper.make_tensor_value_info(OUTPUT_NAME, TensorProto.FLOAT, ["N", 1]),
-               helper.make_tensor_value_info(OUTPUT_Q_NAME, TensorProto.INT8, ["N", 1])]
+    widths = [layer.in_dim for layer in qmodel.layers]
+    outputs = qdq_layer_nodes(nodes, inits, qmodel, [layer.relu for layer in folded.layers], x,
+                              _taps(nodes, inits, len(widths) - 1, widths))
     return finish_model("hip_moment_tcn_qdq", nodes, inits, outputs,
                         _props(folded, fingerprint, task_set, {"precision": "int8 QDQ", "int8_output": OUTPUT_Q_NAME}),
                         "Causal TCN hip-moment estimator, int8 per-channel QDQ; numbers of the quantized TCN.",
