@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from node_kit import CODEC, F, CaptureBus, feed, frames_of, sample_raw
+from node_kit import CODEC, CaptureBus, F, feed, frames_of, sample_raw
 
 from can_bridge.backend_tcn import TcnBackend
 from can_bridge.backends import StatefulBackend
