@@ -33,7 +33,7 @@ import torch.nn.functional as F
 from torch.utils.data import DataLoader, TensorDataset
 
 from toolchain.data import ensure_twin, load_dataset
-from toolchain.interface import INPUT_COLUMNS, TARGET_COLUMN
+from toolchain.interface import TARGET_COLUMN
 from toolchain.training.batched import train_batched
 from toolchain.training.model import Standardizer
 from toolchain.training.study import StudyConfig, plan_study
@@ -115,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     cfg = TrainConfig(epochs=args.epochs, patience=args.epochs)
     plan = plan_study(dataset, PAPER_TASKS, StudyConfig(train=cfg, folds=args.folds,
                                                         max_train_rows=args.max_train_rows))
-    pool_x = plan.pool[list(INPUT_COLUMNS)].to_numpy(np.float64)
+    pool_x = plan.pool_x()
     pool_y = plan.pool[TARGET_COLUMN].to_numpy(np.float64)
     n_models = len(plan.jobs)
     print(f"{n_models} models, {args.epochs} epochs, training rows per model "

@@ -27,7 +27,7 @@ import torch
 
 from toolchain.config import load_section
 from toolchain.data import ensure_twin, load_dataset
-from toolchain.interface import INPUT_COLUMNS, TARGET_COLUMN
+from toolchain.interface import TARGET_COLUMN
 from toolchain.selection import SelectionConfig, select_tasks
 from toolchain.training import StudyConfig, TrainConfig
 from toolchain.training.engines import Engine, train_models
@@ -56,7 +56,7 @@ def main() -> int:
     dataset = load_dataset(Path(ensure_twin(seed=config.seed)))
     tasks = select_tasks(dataset, SelectionConfig()).selected_tasks
     plan = plan_study(dataset, tasks, config)
-    x = plan.pool[list(INPUT_COLUMNS)].to_numpy(np.float64)
+    x = plan.pool_x()
     y = plan.pool[TARGET_COLUMN].to_numpy(np.float64)
     runs, reference = {}, None
     for label, engine in (("local", Engine("local")), ("ray_1_worker", Engine("ray", num_cpus=1)),

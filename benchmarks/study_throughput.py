@@ -37,7 +37,7 @@ import numpy as np
 import torch
 
 from toolchain.data import ensure_twin, load_dataset
-from toolchain.interface import INPUT_COLUMNS, N_INPUTS, TARGET_COLUMN
+from toolchain.interface import N_INPUTS, TARGET_COLUMN
 from toolchain.selection import SelectionConfig, select_tasks
 from toolchain.training import StudyConfig
 from toolchain.training.batched import INTRA_OP_THREADS
@@ -116,7 +116,7 @@ def main() -> int:
     dataset = load_dataset(Path(ensure_twin(seed=config.seed)))
     tasks = select_tasks(dataset, SelectionConfig()).selected_tasks
     plan = plan_study(dataset, tasks, config)
-    x = plan.pool[list(INPUT_COLUMNS)].to_numpy(np.float64)
+    x = plan.pool_x()
     y = plan.pool[TARGET_COLUMN].to_numpy(np.float64)
     rows = [len(j.train_idx) for j in plan.jobs]
     print(f"[study_throughput] {len(plan.jobs)} models, {sum(rows):,} training rows ({min(rows):,}..{max(rows):,} "

@@ -7,24 +7,26 @@ from __future__ import annotations
 
 import ctypes
 import shutil
-import subprocess
 
 import numpy as np
 import pandas as pd
 import pytest
 import torch
 
-from firmware_model import ROOT as FIRMWARE_ROOT
 from toolchain.deploy import firmware
-from toolchain.deploy.tcn_firmware import build_tcn_m4_image, m4_input, run_tcn_m4_image, tcn_m4_cost
+from toolchain.deploy.tcn_firmware import (
+    build_tcn_host_library,
+    build_tcn_m4_image,
+    m4_input,
+    run_tcn_m4_image,
+    tcn_m4_cost,
+)
 from toolchain.deploy.tcn_header import emit_tcn_header
 from toolchain.deploy.tcn_int8 import GoldenStream, fold_tcn, golden_windows, quantize_tcn
 from toolchain.interface import N_INPUTS, default_scaling
 from toolchain.training.model import Standardizer
 from toolchain.training.tcn import TCNConfig, history_index
 from toolchain.training.tcn_batched import TrainedTCN, init_tcn
-
-SOURCES = ("tcn/fcnn_tcn.c", "src/fcnn_quantize_input.c", "src/fcnn_dense_s8.c")
 
 
 def raw_trial(n: int, seed: int) -> np.ndarray:
@@ -56,11 +58,7 @@ def built(request, tmp_path_factory):
     calib = default_scaling().to_physical(windows_of(raw_trial(3000, 2), config.window))
     qtcn = quantize_tcn(fold_tcn(trained), calib)
     folder = tmp_path_factory.mktemp("tcn-host")
-    (folder / "fcnn_tcn_model.h").write_text(emit_tcn_header(qtcn, {"source": "tests/firmware/test_tcn_host.py"}))
-    lib = folder / "libfcnn_tcn.so"
-    subprocess.run([cc, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-fPIC", "-shared",
-                    f"-I{FIRMWARE_ROOT / 'include'}", f"-I{FIRMWARE_ROOT / 'src'}", f"-I{FIRMWARE_ROOT / 'tcn'}",
-                    f"-I{folder}", *(str(FIRMWARE_ROOT / s) for s in SOURCES), "-o", str(lib)], check=True)
+    lib = build_tcn_host_library(qtcn, folder, {"source": "tests/firmware/test_tcn_host.py"})
     c = ctypes.CDLL(str(lib))
     c.fcnn_tcn_step.restype = ctypes.c_int8
     c.fcnn_tcn_step.argtypes = [ctypes.POINTER(ctypes.c_int16)]

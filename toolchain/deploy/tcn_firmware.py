@@ -17,9 +17,10 @@ from __future__ import annotations
 
 import shutil
 import subprocess
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -87,15 +88,15 @@ def build_tcn_m4_image(header: Path, out_dir: Path, extra_cflags: Sequence[str] 
 HOST_SOURCES = ("tcn/fcnn_tcn.c", "src/fcnn_quantize_input.c", "src/fcnn_dense_s8.c")
 
 
-def build_tcn_host_library(qtcn: QuantizedTCN, out_dir: Path) -> Path:
+def build_tcn_host_library(qtcn: QuantizedTCN, out_dir: Path, provenance: Mapping[str, Any] | None = None) -> Path:
     """`out_dir/libfcnn_tcn.so`: the C streaming step of `qtcn` for this machine (its header written
-    beside it as fcnn_tcn_model.h), with the firmware's warnings as errors."""
+    beside it as fcnn_tcn_model.h, with `provenance` in it), with the firmware's warnings as errors."""
     cc = shutil.which("gcc") or shutil.which("cc")
     if cc is None:
         raise ToolchainError("no C compiler (gcc or cc) on PATH: install one to build the TCN's host library")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "fcnn_tcn_model.h").write_text(emit_tcn_header(qtcn, {"source": "build_tcn_host_library"}))
+    (out_dir / "fcnn_tcn_model.h").write_text(emit_tcn_header(qtcn, provenance or {"source": "build_tcn_host_library"}))
     lib = out_dir / "libfcnn_tcn.so"
     includes = [f"-I{FIRMWARE_ROOT / d}" for d in ("include", "src", "tcn")]
     cmd = [cc, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2", "-fPIC", "-shared", *includes,
